@@ -1,0 +1,45 @@
+"""RAWC, Table 4.1: one actor and one critic step per control step, on that step alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from core.algorithms.base import Algorithm, Transition
+from core.approximators import DTYPE
+
+
+class RAWC(Algorithm):
+    name = "rawc"
+
+    def observe(self, tr: Transition) -> int:
+        self.n_observed += 1
+        self.begin_step()
+        self._last = tr
+        return 1
+
+    def update(self, n: int) -> int:
+        if n <= 0 or self._last is None:
+            return 0
+        tr, self._last = self._last, None
+        f = self.plant.features(np.stack([tr.x, tr.x_next]).astype(np.float64))
+        X = torch.as_tensor(f, dtype=DTYPE)
+        V, cache = self.critic.forward(X[:1])
+        # Step 3: d_t = r + gamma V(x_{t+1}) - V(x_t); terminal: no bootstrap (SPEC-NOTES 2).
+        v_next = 0.0 if tr.terminal else float(self.critic(X[1:])[0, 0])
+        d = tr.r + self.a.gamma * v_next - float(V[0, 0])
+        theta, acache = self.actor.forward(X[:1])
+        u = torch.as_tensor(np.asarray(tr.u, dtype=np.float64)[None])
+        # Step 4 (4.15): back-propagate d C^-1 (u - theta) through the actor (4.18).
+        self.actor.params += self.a.beta_actor * self.actor.vjp(
+            acache, d * self.dist.grad_log_prob(u, theta)
+        )
+        # Step 5 (4.16): w_V += beta^V d dV/dw_V.
+        self.critic.params += self.a.beta_critic * self.critic.vjp(
+            cache, torch.full((1, 1), d, dtype=DTYPE)
+        )
+        self.total_updates += 1
+        self.step_stats.add(1, abs(d), 1.0, 0)
+        return 1
+
+    _last: Transition | None = None

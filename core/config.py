@@ -1,0 +1,81 @@
+"""Typed run configuration. One pydantic model tree, recorded whole in every MCAP file.
+
+Defaults are Table 7.4 (IRAWC column) and section 7.2.2 for the Cart-Pole Swing-Up.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PlantConfig(_Strict):
+    name: Literal["cartpole"] = "cartpole"
+    substeps: int = Field(50, ge=1, description="RK4 sub-steps per control period")
+
+
+class DistributionConfig(_Strict):
+    kind: Literal["normal"] = "normal"
+    variance: float | list[float] = Field(4.0, description="C of N(theta, C); Table 7.4: 4")
+
+    @model_validator(mode="after")
+    def _positive(self) -> DistributionConfig:
+        v = self.variance if isinstance(self.variance, list) else [self.variance]
+        if not v or any(x <= 0 for x in v):
+            raise ValueError("variance must be positive")
+        return self
+
+
+class AlgorithmConfig(_Strict):
+    name: Literal["rawc", "irawc"] = "irawc"
+    gamma: float = Field(0.95, gt=0, lt=1, description="discount (7.2.2)")
+    hidden_actor: int = Field(20, ge=1, description="M^theta")
+    hidden_critic: int = Field(40, ge=1, description="M^V")
+    beta_actor: float = Field(1e-3, gt=0, description="beta^theta, step per sample")
+    beta_critic: float = Field(1e-3, gt=0, description="beta^V, step per sample")
+    n_inf: int = Field(1000, ge=0, description="max absolute intensity of the internal loop")
+    n1: float = Field(0.25, ge=0, description="max intensity relative to #D")
+    rho_b: float = Field(5.0, gt=0, description="upper bound b of rho (7.1.2)")
+    theta_low: float = Field(-10.0, description="box of theta for G (7.2.2)")
+    theta_high: float = Field(10.0, description="box of theta for G (7.2.2)")
+    g_c: float = Field(0.2, gt=0, description="c of G (7.1)")
+    minibatch: int = Field(
+        32, ge=1, description="sample gradients evaluated at one point; 1 = per-sample loop"
+    )
+
+    @model_validator(mode="after")
+    def _box(self) -> AlgorithmConfig:
+        if self.theta_low >= self.theta_high:
+            raise ValueError("theta_low must be below theta_high")
+        return self
+
+
+class StopConfig(_Strict):
+    trials: int | None = Field(None, ge=1, description="stop after this many trials")
+    duration_s: float | None = Field(None, gt=0, description="stop after this much wall time")
+
+
+class ZenohConfig(_Strict):
+    host: str = Field("127.0.0.1", description="loopback host of the embedded peer mesh")
+    base_port: int = Field(7447, ge=1024, le=65000, description="first of 5 consecutive ports")
+    config_file: str | None = Field(None, description="a Zenoh JSON5 config to use instead")
+
+
+class RunConfig(_Strict):
+    run_id: str = Field("run", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    seed: int = Field(1, ge=0)
+    clock: Literal["lockstep", "realtime"] = "lockstep"
+    plant: PlantConfig = PlantConfig()
+    distribution: DistributionConfig = DistributionConfig()
+    algorithm: AlgorithmConfig = AlgorithmConfig()
+    stop: StopConfig = StopConfig(trials=150)
+    zenoh: ZenohConfig = ZenohConfig()
+    recordings_dir: str = "recordings"
+    action_guard_ms: float = Field(
+        2.0, ge=0, description="realtime: an action later than the next deadline minus this misses"
+    )

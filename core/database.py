@@ -1,0 +1,82 @@
+"""The database D of fives <x, u, r, x', phi> (Table 5.1, step 3), plus terminal flag and trial.
+
+Contiguous growable numpy arrays, float32 for the continuous fields: a cart-pole transition
+takes 4*4 + 4 + 4 + 4*4 + 4 + 1 + 4 = 49 bytes. ``logphi`` stores ln phi_t rather than phi_t:
+the density of an unlikely action underflows float32 long before its logarithm does.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class Batch(NamedTuple):
+    x: np.ndarray
+    u: np.ndarray
+    r: np.ndarray
+    x_next: np.ndarray
+    logphi: np.ndarray
+    terminal: np.ndarray
+    trial: np.ndarray
+
+
+class TransitionDatabase:
+    _FIELDS = ("x", "u", "r", "x_next", "logphi", "terminal", "trial")
+
+    def __init__(self, state_dim: int, action_dim: int, capacity: int = 1024) -> None:
+        self.state_dim, self.action_dim = state_dim, action_dim
+        self._n = 0
+        self._alloc(capacity)
+
+    def _alloc(self, capacity: int) -> None:
+        shapes = {
+            "x": ((capacity, self.state_dim), np.float32),
+            "u": ((capacity, self.action_dim), np.float32),
+            "r": ((capacity,), np.float32),
+            "x_next": ((capacity, self.state_dim), np.float32),
+            "logphi": ((capacity,), np.float32),
+            "terminal": ((capacity,), np.bool_),
+            "trial": ((capacity,), np.int32),
+        }
+        for name, (shape, dtype) in shapes.items():
+            new = np.zeros(shape, dtype=dtype)
+            old = getattr(self, "_" + name, None)
+            if old is not None:
+                new[: self._n] = old[: self._n]
+            setattr(self, "_" + name, new)
+        self.capacity = capacity
+
+    def append(self, x, u, r: float, x_next, logphi: float, terminal: bool, trial: int) -> int:
+        """Store one transition; returns its index."""
+        if self._n == self.capacity:
+            self._alloc(2 * self.capacity)
+        i = self._n
+        self._x[i] = x
+        self._u[i] = u
+        self._r[i] = r
+        self._x_next[i] = x_next
+        self._logphi[i] = logphi
+        self._terminal[i] = terminal
+        self._trial[i] = trial
+        self._n += 1
+        return i
+
+    def __len__(self) -> int:
+        return self._n
+
+    def gather(self, idx: np.ndarray) -> Batch:
+        return Batch(*(getattr(self, "_" + f)[idx] for f in self._FIELDS))
+
+    def view(self) -> Batch:
+        """All stored transitions (views, no copy)."""
+        return Batch(*(getattr(self, "_" + f)[: self._n] for f in self._FIELDS))
+
+    @property
+    def bytes_per_transition(self) -> int:
+        return sum(getattr(self, "_" + f)[0:1].nbytes for f in self._FIELDS)
+
+    @property
+    def nbytes_used(self) -> int:
+        return self._n * self.bytes_per_transition

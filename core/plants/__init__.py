@@ -1,0 +1,20 @@
+"""Plants behind one gymnasium-style interface (``reset``/``step``)."""
+
+from core.plants.base import Plant, StepResult
+from core.plants.cartpole import CartPoleSwingUp, CartPoleParams
+
+PLANTS: dict[str, type[Plant]] = {"cartpole": CartPoleSwingUp}
+
+
+def make_plant(name: str, seed: int | None = None) -> Plant:
+    """Build a plant by its profile name (``cartpole``)."""
+    try:
+        cls = PLANTS[name]
+    except KeyError:
+        raise ValueError(f"unknown plant {name!r}; known: {sorted(PLANTS)}") from None
+    plant = cls()
+    plant.reset(seed=seed)
+    return plant
+
+
+__all__ = ["PLANTS", "CartPoleParams", "CartPoleSwingUp", "Plant", "StepResult", "make_plant"]

@@ -1,0 +1,47 @@
+"""The plant interface shared by the plant service, the tests and third-party RL code.
+
+It follows gymnasium's conventions: ``reset(seed=...) -> (obs, info)`` and
+``step(action) -> (obs, reward, terminated, truncated, info)``. ``terminated`` means the new
+state is not acceptable (the thesis's terminal event, no bootstrapping); ``truncated`` means the
+trial's random duration ran out (bootstrap from the next state's value).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, NamedTuple
+
+import numpy as np
+
+
+class StepResult(NamedTuple):
+    obs: np.ndarray
+    reward: float
+    terminated: bool
+    truncated: bool
+    info: dict[str, Any]
+
+
+class Plant(ABC):
+    """A simulated plant stepped once per control period ``dt`` (seconds of plant time)."""
+
+    name: str
+    state_dim: int
+    action_dim: int
+    feature_dim: int
+    dt: float
+
+    def __init__(self) -> None:
+        self.np_random = np.random.default_rng()
+
+    @abstractmethod
+    def reset(self, *, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new trial; ``seed`` re-seeds the plant's generator (gymnasium semantics)."""
+
+    @abstractmethod
+    def step(self, action: np.ndarray) -> StepResult:
+        """Apply ``action`` for one control period."""
+
+    @abstractmethod
+    def features(self, states: np.ndarray) -> np.ndarray:
+        """Normalised approximator inputs for a batch of raw states, shape (..., feature_dim)."""

@@ -1,0 +1,39 @@
+"""The exploring policy u ~ phi(. ; theta(x; w_theta)) (Table 4.1 / 5.1, step 1)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from core.approximators import DTYPE, ArctanMLP
+from core.config import RunConfig
+from core.distributions import NormalDistribution, make_distribution
+from core.plants import Plant
+
+
+class Decision(NamedTuple):
+    u: np.ndarray
+    theta: np.ndarray
+    logphi: float
+
+
+class Policy:
+    def __init__(self, actor: ArctanMLP, dist: NormalDistribution, plant: Plant) -> None:
+        self.actor, self.dist, self.plant = actor, dist, plant
+
+    def act(self, x: np.ndarray, rng: np.random.Generator) -> Decision:
+        X = torch.as_tensor(self.plant.features(np.asarray(x, dtype=np.float64))[None], dtype=DTYPE)
+        theta = self.actor(X)
+        u = self.dist.sample(theta[0].numpy(), rng)
+        logphi = float(self.dist.log_prob(torch.as_tensor(u[None]), theta)[0])
+        return Decision(u, theta[0].numpy().copy(), logphi)
+
+
+def make_actor(cfg: RunConfig, plant: Plant, rng: np.random.Generator) -> ArctanMLP:
+    return ArctanMLP(plant.feature_dim, cfg.algorithm.hidden_actor, plant.action_dim, rng)
+
+
+def make_policy_distribution(cfg: RunConfig, plant: Plant) -> NormalDistribution:
+    return make_distribution(cfg.distribution.kind, plant.action_dim, variance=cfg.distribution.variance)

@@ -1,0 +1,104 @@
+"""The lockstep run in one process: the same plant, policy and learner steps the four services
+perform, in the same order and with the same random streams, without a bus.
+
+``tests/test_pipeline.py`` checks that the four-process lockstep pipeline produces exactly the
+transitions of this runner for a seed; long learning experiments (docs/results.md) use it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from core.algorithms import Algorithm, Transition, make_algorithm
+from core.config import RunConfig
+from core.plants import Plant, make_plant
+from core.policy import Policy, make_actor, make_policy_distribution
+from core.seeding import derive_seeds
+
+
+@dataclass(frozen=True)
+class TrialRecord:
+    trial: int
+    steps: int
+    total_reward: float
+    terminal: bool  # ended at an unacceptable state (the track bound)
+
+
+@dataclass
+class RunResult:
+    trials: list[TrialRecord] = field(default_factory=list)
+    transitions: list[Transition] = field(default_factory=list)
+    algorithm: Algorithm | None = None
+    max_abs_theta: float = 0.0  # largest |theta(x; w)| the explorer acted on
+    steps_theta_outside: int = 0  # actions drawn with theta outside the G box
+    steps: int = 0
+
+
+def build_plant(cfg: RunConfig) -> Plant:
+    plant = make_plant(cfg.plant.name)
+    if hasattr(plant, "p"):  # cart-pole integration sub-steps
+        from dataclasses import replace
+
+        plant.p = replace(plant.p, substeps=cfg.plant.substeps)
+    return plant
+
+
+def drain(algo: Algorithm, owed: int) -> None:
+    """Lockstep: finish the step's whole intensity in one call (deterministic minibatches)."""
+    algo.update(owed)
+
+
+def run_lockstep(
+    cfg: RunConfig,
+    *,
+    keep_transitions: bool = False,
+    on_trial: Callable[[TrialRecord, Algorithm], None] | None = None,
+    max_steps: int | None = None,
+) -> RunResult:
+    import torch
+
+    # One thread: reductions then sum in one order, in this process and in the services alike.
+    torch.set_num_threads(1)
+    seeds = derive_seeds(cfg.seed)
+    plant = build_plant(cfg)
+    algo = make_algorithm(cfg, plant, seeds["learner"])
+    policy = Policy(make_actor(cfg, plant, np.random.default_rng(0)), make_policy_distribution(cfg, plant), plant)
+    rng = np.random.default_rng(seeds["explorer"])
+    out = RunResult(algorithm=algo)
+    n_trials = cfg.stop.trials or 1
+    steps = 0
+    x, _ = plant.reset(seed=seeds["plant"])
+    for trial in range(n_trials):
+        if trial > 0:
+            x, _ = plant.reset()
+        total, n = 0.0, 0
+        while True:
+            policy.actor.set_flat(algo.actor.get_flat())
+            dec = policy.act(x, rng)
+            out.max_abs_theta = max(out.max_abs_theta, float(np.max(np.abs(dec.theta))))
+            a = cfg.algorithm
+            out.steps_theta_outside += bool(
+                np.any(dec.theta < a.theta_low) or np.any(dec.theta > a.theta_high)
+            )
+            res = plant.step(dec.u)
+            tr = Transition(x, dec.u, res.reward, res.obs, dec.logphi, res.terminated, trial)
+            drain(algo, algo.observe(tr))
+            if keep_transitions:
+                out.transitions.append(tr)
+            total += res.reward
+            n += 1
+            steps += 1
+            out.steps = steps
+            x = res.obs
+            if res.terminated or res.truncated or (max_steps and steps >= max_steps):
+                break
+        rec = TrialRecord(trial, n, total, res.terminated)
+        out.trials.append(rec)
+        if on_trial:
+            on_trial(rec, algo)
+        if max_steps and steps >= max_steps:
+            break
+    return out

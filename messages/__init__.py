@@ -1,0 +1,32 @@
+"""The one definition of every message on the bus, shared by all processes, the recorder and
+the replay tool. A message is the JSON of its pydantic model; the same bytes travel on Zenoh and
+are stored in MCAP, under the model's JSON Schema.
+"""
+
+from messages.models import (
+    Action,
+    Header,
+    LearnerStats,
+    PlantState,
+    PolicyWeights,
+    RunMeta,
+    TransitionMsg,
+    TrialEvent,
+)
+from messages.topics import TOPICS, Topic, alive_key, key, topic_of
+
+__all__ = [
+    "TOPICS",
+    "Action",
+    "Header",
+    "LearnerStats",
+    "PlantState",
+    "PolicyWeights",
+    "RunMeta",
+    "Topic",
+    "TransitionMsg",
+    "TrialEvent",
+    "alive_key",
+    "key",
+    "topic_of",
+]

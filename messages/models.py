@@ -1,0 +1,98 @@
+"""Message models. Every message carries the run id, its publisher's sequence number (from 0,
+without gaps), the plant time it refers to and the wall time it was sent."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Vector = list[float]
+
+
+class Header(BaseModel):
+    # NaN and infinities are rejected at parse time: they never reach a plant or a policy.
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    run_id: str = Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    seq: int = Field(ge=0, description="per-publisher sequence number")
+    plant_time: float = Field(ge=0, description="plant time [s] the message refers to")
+    wall_time: float = Field(description="sender's wall clock, Unix time [s]")
+
+
+class PlantState(Header):
+    """The plant's state at a control instant, with the reward for arriving in it."""
+
+    step: int = Field(ge=0, description="global control step of the run")
+    trial: int = Field(ge=0)
+    trial_step: int = Field(ge=0, description="0 for a trial's initial state")
+    x: Vector
+    reward: float | None = Field(None, description="r_{t+1}; None at a trial's initial state")
+    terminal: bool = Field(False, description="x is not acceptable: the trial ends, no bootstrap")
+    truncated: bool = Field(False, description="the trial's random duration ran out")
+    force: float | None = Field(None, description="force applied over the last period")
+    answered_step: int | None = Field(None, description="step whose action was applied")
+    action_missed: bool = Field(False, description="realtime: no action by its deadline")
+    deadline_misses: int = Field(0, ge=0, description="running count of missed actions")
+
+
+class Action(Header):
+    """u_t ~ phi(. ; theta(x_t; w)), the answer to one PlantState."""
+
+    step: int = Field(ge=0, description="the PlantState.step this answers")
+    u: Vector
+    theta: Vector
+    logphi: float = Field(description="ln phi(u_t; theta_t)")
+    weights_version: int = Field(ge=0)
+
+
+class TransitionMsg(Header):
+    """The five <x_t, u_t, r_{t+1}, x_{t+1}, phi_t> with its terminal flag and trial."""
+
+    step: int = Field(ge=0, description="step of x_t")
+    trial: int = Field(ge=0)
+    x: Vector
+    u: Vector
+    r: float
+    x_next: Vector
+    logphi: float
+    terminal: bool
+    truncated: bool
+    weights_version: int = Field(ge=0)
+
+
+class PolicyWeights(Header):
+    """The actor's flat weight vector; ``version`` = transitions the learner has processed."""
+
+    version: int = Field(ge=0)
+    algorithm: str
+    n_params: int = Field(ge=1)
+    weights: Vector
+
+
+class TrialEvent(Header):
+    kind: Literal["start", "end"]
+    trial: int = Field(ge=0)
+    steps: int = Field(0, ge=0)
+    total_reward: float = 0.0
+    reason: Literal["", "unacceptable", "timeout", "stopped"] = ""
+    deadline_misses: int = Field(0, ge=0, description="running count of missed actions")
+
+
+class LearnerStats(Header):
+    version: int = Field(ge=0)
+    db_size: int = Field(ge=0)
+    updates: int = Field(ge=0, description="sample updates for the latest transition")
+    owed: int = Field(ge=0, description="sample updates the intensity asked for")
+    total_updates: int = Field(ge=0)
+    mean_abs_td: float
+    mean_rho: float
+    updates_per_s: float = Field(ge=0)
+
+
+class RunMeta(Header):
+    """Full config and seeds; also written as MCAP metadata."""
+
+    config: dict[str, Any]
+    seeds: dict[str, int]
+    versions: dict[str, str]

@@ -1,0 +1,62 @@
+"""Key-expression layout: ``irl/<run_id>/<process>/<topic>``; liveliness ``irl/<run_id>/alive/<process>``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pydantic import BaseModel
+
+from messages.models import (
+    Action,
+    LearnerStats,
+    PlantState,
+    PolicyWeights,
+    RunMeta,
+    TransitionMsg,
+    TrialEvent,
+)
+
+ROOT = "irl"
+
+
+@dataclass(frozen=True)
+class Topic:
+    process: str
+    name: str
+    model: type[BaseModel]
+
+    @property
+    def suffix(self) -> str:
+        return f"{self.process}/{self.name}"
+
+
+TOPICS: dict[str, Topic] = {
+    t.suffix: t
+    for t in (
+        Topic("plant", "state", PlantState),
+        Topic("plant", "trial", TrialEvent),
+        Topic("explorer", "action", Action),
+        Topic("explorer", "transition", TransitionMsg),
+        Topic("learner", "weights", PolicyWeights),
+        Topic("learner", "stats", LearnerStats),
+        Topic("recorder", "meta", RunMeta),
+    )
+}
+
+
+def key(run_id: str, suffix: str) -> str:
+    if suffix not in TOPICS:
+        raise KeyError(f"unknown topic {suffix!r}")
+    return f"{ROOT}/{run_id}/{suffix}"
+
+
+def alive_key(run_id: str, process: str = "*") -> str:
+    return f"{ROOT}/{run_id}/alive/{process}"
+
+
+def topic_of(key_expr: str) -> Topic | None:
+    """The Topic of a concrete key ``irl/<run>/<process>/<name>``, or None."""
+    parts = key_expr.split("/")
+    if len(parts) != 4 or parts[0] != ROOT:
+        return None
+    return TOPICS.get(f"{parts[2]}/{parts[3]}")

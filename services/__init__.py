@@ -1,0 +1,1 @@
+"""Thin services wrapping the pure core with Zenoh and MCAP: one OS process each."""

@@ -1,0 +1,99 @@
+"""The ``irl`` command."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from services.profiles import DEFAULT_PROFILE, ConfigError, build_config, parse_set
+
+
+def _run_overrides(a: argparse.Namespace) -> dict:
+    o = {
+        "clock": a.clock, "seed": a.seed, "stop.trials": a.trials,
+        "stop.duration_s": a.duration, "zenoh.base_port": getattr(a, "base_port", None),
+        "recordings_dir": a.recordings,
+    }
+    o.update(parse_set(a.set))
+    return o
+
+
+def _add_run_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", default=DEFAULT_PROFILE,
+                   help=f"profile name in deploy/profiles or a .toml path ({DEFAULT_PROFILE})")
+    p.add_argument("--clock", choices=["lockstep", "realtime"])
+    p.add_argument("--seed", type=int)
+    p.add_argument("--trials", type=int, help="stop after this many trials")
+    p.add_argument("--duration", type=float, help="stop after this many seconds of wall time")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any config field, e.g. algorithm.minibatch=64")
+    p.add_argument("--recordings", help="directory for the MCAP file (recordings/)")
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="irl", description=__doc__)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    p = sub.add_parser("launch", help="run plant, explorer, learner and recorder over Zenoh")
+    _add_run_args(p)
+    p.add_argument("--run-id", help="run id (default: the profile's, with a time stamp)")
+    p.add_argument("--base-port", type=int, help="first of five loopback ports (7447)")
+    p.add_argument("--quiet", action="store_true")
+
+    p = sub.add_parser("train", help="the same lockstep run in one process, no bus (fast)")
+    _add_run_args(p)
+    p.add_argument("--seeds", type=int, nargs="+", help="several seeds, one after another")
+    p.add_argument("--out", default="runs", help="directory for per-seed JSON curves and PNG")
+
+    p = sub.add_parser("replay", help="read a recording")
+    rs = p.add_subparsers(dest="replay_cmd", required=True)
+    q = rs.add_parser("summary", help="config, channels, message counts, trials")
+    q.add_argument("file")
+    q = rs.add_parser("plot", help="learning-curve PNG from the recording alone")
+    q.add_argument("file")
+    q.add_argument("-o", "--out")
+
+    p = sub.add_parser("service", help="run one process of a launch (used by the launcher)")
+    p.add_argument("name", choices=["plant", "explorer", "learner", "recorder"])
+    p.add_argument("--config", required=True)
+
+    a = ap.parse_args(argv)
+    try:
+        if a.cmd == "launch":
+            o = _run_overrides(a)
+            if a.run_id is None:
+                base = build_config(a.profile, o).run_id
+                o["run_id"] = f"{base}-{time.strftime('%Y%m%d-%H%M%S')}"
+            else:
+                o["run_id"] = a.run_id
+            cfg = build_config(a.profile, o)
+            from services.launcher import launch
+
+            res = launch(cfg, quiet=a.quiet)
+            sys.exit(130 if res.interrupted else 0)
+        elif a.cmd == "train":
+            from services.train import train
+
+            o = _run_overrides(a)
+            for seed in a.seeds or [None]:
+                train(build_config(a.profile, {**o, "seed": seed or a.seed}), a.out)
+        elif a.cmd == "replay":
+            from services import replay
+
+            if a.replay_cmd == "summary":
+                print(replay.summary_text(replay.load(a.file)))
+            else:
+                print(replay.plot(replay.load(a.file), a.out))
+        elif a.cmd == "service":
+            import importlib
+
+            from services.runtime import load_run_config
+
+            importlib.import_module(f"services.{a.name}").run(load_run_config(a.config))
+    except ConfigError as e:
+        print(f"irl: error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except FileNotFoundError as e:
+        print(f"irl: error: {e}", file=sys.stderr)
+        sys.exit(2)

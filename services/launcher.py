@@ -1,0 +1,150 @@
+"""``irl launch``: the four processes on one host, progress, clean stop, the recording's plot.
+
+Start order: recorder (so nothing goes unrecorded), learner, explorer, plant; each announces
+itself with a Zenoh liveliness token once its subscribers are up, and the plant starts stepping
+only when all are there. Children run in their own sessions, so a Ctrl-C reaches the launcher
+alone, which then stops them in order: plant, explorer, learner, recorder (which drains the bus
+and closes the MCAP file). No process outlives the launcher.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from core.config import RunConfig
+from core.metrics import step_weighted_curve
+from messages import LearnerStats, TrialEvent
+from services.bus import Bus
+from services.recorder import recording_path
+
+ORDER = ("recorder", "learner", "explorer", "plant")
+
+
+@dataclass
+class LaunchResult:
+    recording: Path
+    plot: Path | None
+    trials: int
+    exit_codes: dict[str, int | None]
+    interrupted: bool
+
+
+def _spawn(name: str, config_path: Path, log) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "services", "service", name, "--config", str(config_path)],
+        stdout=log, stderr=log, stdin=subprocess.DEVNULL, start_new_session=True,
+    )
+
+
+def _stop(proc: subprocess.Popen, timeout: float) -> int | None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    return proc.returncode
+
+
+class Progress:
+    """One line per finished trial: trial, step-weighted average of 10, updates/step, misses."""
+
+    def __init__(self, cfg: RunConfig, out=sys.stdout, quiet: bool = False) -> None:
+        self.cfg, self.out, self.quiet = cfg, out, quiet
+        self.rewards: list[float] = []
+        self.steps: list[int] = []
+        self.stats: LearnerStats | None = None
+        self.misses = 0
+        self.t0 = time.monotonic()
+        self.started: float | None = None  # monotonic time of the first trial's start
+
+    def trial_end(self, ev: TrialEvent) -> None:
+        self.rewards.append(ev.total_reward)
+        self.steps.append(ev.steps)
+        self.misses = ev.deadline_misses
+        if self.quiet:
+            return
+        w = min(10, len(self.rewards))
+        avg = step_weighted_curve(self.rewards[-w:], self.steps[-w:], w)[-1]
+        st = self.stats
+        upd = f"{st.updates:>5}/{st.owed:<5}" if st else "    -/-    "
+        db = st.db_size if st else 0
+        total = self.cfg.stop.trials
+        of = f"/{total}" if total else ""
+        print(f"trial {ev.trial + 1:>4}{of}  avg{w:<2} {avg:+.3f}  steps {ev.steps:>4} "
+              f"({ev.reason:<12})  updates/step {upd}  db {db:>6}  "
+              f"deadline misses {self.misses}  {time.monotonic() - self.t0:6.1f}s",
+              file=self.out, flush=True)
+
+
+def launch(cfg: RunConfig, *, quiet: bool = False, plot: bool = True) -> LaunchResult:
+    rec_dir = Path(cfg.recordings_dir)
+    rec_dir.mkdir(parents=True, exist_ok=True)
+    config_path = rec_dir / f"{cfg.run_id}.config.json"
+    config_path.write_text(cfg.model_dump_json(indent=2))
+    log_path = rec_dir / f"{cfg.run_id}.log"
+    procs: dict[str, subprocess.Popen] = {}
+    progress = Progress(cfg, quiet=quiet)
+    interrupted = False
+    bus = Bus(cfg, "launcher")
+    trials = bus.subscribe("plant/trial")
+    stats = bus.subscribe("learner/stats")
+    if not quiet:
+        print(f"run {cfg.run_id}: {cfg.plant.name} / {cfg.algorithm.name} / {cfg.clock}, "
+              f"seed {cfg.seed}; logs in {log_path}", flush=True)
+    try:
+        with open(log_path, "ab") as log:
+            procs["recorder"] = _spawn("recorder", config_path, log)
+            if not bus.wait_alive(["recorder"], timeout=30):
+                raise RuntimeError(f"recorder did not start; see {log_path}")
+            for name in ORDER[1:]:
+                procs[name] = _spawn(name, config_path, log)
+            t_end = None  # --duration counts from the plant's first state, not from start-up
+            while procs["plant"].poll() is None:
+                for name, p in procs.items():
+                    if p.poll() is not None and name != "plant":
+                        raise RuntimeError(f"{name} exited with {p.returncode}; see {log_path}")
+                if t_end is None and progress.started and cfg.stop.duration_s:
+                    t_end = progress.started + cfg.stop.duration_s
+                if t_end is not None and time.monotonic() >= t_end:
+                    break
+                _pump(progress, trials, stats, cfg.run_id, timeout=0.1)
+    except KeyboardInterrupt:
+        interrupted = True
+        if not quiet:
+            print("\ninterrupted: stopping the run", flush=True)
+    finally:
+        codes = {}
+        for name in reversed(ORDER):  # plant first, recorder last
+            if name in procs:
+                codes[name] = _stop(procs[name], timeout=15 if name == "recorder" else 10)
+                if name == "plant":
+                    time.sleep(0.2)  # let the last transitions reach the learner
+        _pump(progress, trials, stats, cfg.run_id, timeout=0)
+        bus.close()
+    path = recording_path(cfg)
+    png = None
+    if plot and path.exists():
+        from services import replay
+
+        png = replay.plot(replay.load(path))
+    if not quiet:
+        print(f"recording {path}" + (f"\nlearning curve {png}" if png else ""), flush=True)
+    return LaunchResult(path, png, len(progress.rewards), codes, interrupted)
+
+
+def _pump(progress: Progress, trials, stats, run_id: str, timeout: float) -> None:
+    while (item := stats.get_raw(0)) is not None:  # only the newest statistics matter
+        progress.stats = stats.decode(item[1], LearnerStats, run_id) or progress.stats
+    ev = trials.get(TrialEvent, run_id, timeout=timeout)
+    while ev is not None:
+        if ev.kind == "end":
+            progress.trial_end(ev)
+        elif progress.started is None:
+            progress.started = time.monotonic()
+        ev = trials.get(TrialEvent, run_id, timeout=0)

@@ -1,0 +1,117 @@
+"""Plant-simulator process: publishes the state every control period and applies the action
+that answers it over the next period.
+
+Clock modes:
+- ``lockstep``: each step waits for its action; as fast as possible, deterministic.
+- ``realtime``: states go out at absolute deadlines t0 + k dt (no drift). The action answering
+  state k must arrive ``action_guard_ms`` before deadline k+1. A late or missing action is a
+  deadline miss: the plant holds the previous period's force (zero at a trial's start), marks
+  the next state ``action_missed`` (its transition is not learned from) and counts it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from core.config import RunConfig
+from core.runner import build_plant
+from core.seeding import derive_seeds
+from messages import Action
+from services.bus import Bus
+from services.runtime import StopFlag, setup_logging
+
+
+def run(cfg: RunConfig) -> None:
+    log = setup_logging("plant")
+    stop = StopFlag()
+    bus = Bus(cfg, "plant")
+    actions = bus.subscribe("explorer/action")
+    bus.declare_alive()
+    try:
+        if not bus.wait_alive(["recorder", "explorer", "learner"], timeout=60, stop=stop):
+            log.error("peers did not come up")
+            return
+        _loop(cfg, bus, actions, stop, log)
+    finally:
+        bus.close()
+
+
+def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
+    plant = build_plant(cfg)
+    realtime = cfg.clock == "realtime"
+    dt = plant.dt
+    guard = cfg.action_guard_ms / 1000.0
+    step, trial, misses = 0, 0, 0
+    x, _ = plant.reset(seed=derive_seeds(cfg.seed)["plant"])
+    t0 = time.monotonic() + 0.05
+
+    def deadline(k: int) -> float:
+        return t0 + k * dt
+
+    def sleep_until(t: float) -> None:
+        while (left := t - time.monotonic()) > 0:
+            time.sleep(min(left, 0.05))
+
+    def publish_state(**kw) -> None:
+        bus.publish("plant/state", step * dt, step=step, trial=trial, x=x.tolist(),
+                    deadline_misses=misses, **kw)
+
+    bus.publish("plant/trial", 0.0, kind="start", trial=trial)
+    if realtime:
+        sleep_until(deadline(0))
+    publish_state(trial_step=0)
+    trial_step, total, force = 0, 0.0, 0.0
+    while not stop():
+        # -- the action that answers state `step` -------------------------------------------
+        act: Action | None = None
+        while act is None and not stop():
+            timeout = max(0.0, deadline(step + 1) - guard - time.monotonic()) if realtime else 0.2
+            msg = actions.get(Action, cfg.run_id, timeout=timeout)
+            if msg is not None and msg.step == step:
+                act = msg
+            elif realtime and time.monotonic() >= deadline(step + 1) - guard:
+                break
+        if stop():
+            break
+        missed = act is None
+        if missed:
+            misses += 1
+            u = np.array([force])  # hold the previous force
+        else:
+            u = np.asarray(act.u, dtype=float)
+            if u.shape != (plant.action_dim,):
+                log.warning("action of wrong shape %s: holding previous force", u.shape)
+                missed, u = True, np.array([force])
+        res = plant.step(u)
+        force = res.info["force"]
+        x = res.obs
+        step += 1
+        trial_step += 1
+        total += res.reward
+        if realtime:
+            sleep_until(deadline(step))
+        publish_state(trial_step=trial_step, reward=res.reward, terminal=res.terminated,
+                      truncated=res.truncated, force=force, answered_step=step - 1,
+                      action_missed=missed)
+        if not (res.terminated or res.truncated):
+            continue
+        bus.publish("plant/trial", step * dt, kind="end", trial=trial, steps=trial_step,
+                    total_reward=total, deadline_misses=misses,
+                    reason="unacceptable" if res.terminated else "timeout")
+        trial += 1
+        if cfg.stop.trials is not None and trial >= cfg.stop.trials:
+            break
+        x, _ = plant.reset()
+        step += 1  # the reset takes a control period of its own
+        trial_step, total, force = 0, 0.0, 0.0
+        bus.publish("plant/trial", step * dt, kind="start", trial=trial)
+        if realtime:
+            sleep_until(deadline(step))
+        publish_state(trial_step=0)
+    else:
+        if trial_step > 0:  # interrupted mid-trial: close it in the record
+            bus.publish("plant/trial", step * dt, kind="end", trial=trial, steps=trial_step,
+                        total_reward=total, reason="stopped", deadline_misses=misses)
+    log.info("stopped after %d trials, %d steps, %d deadline misses", trial, step, misses)

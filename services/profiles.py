@@ -1,0 +1,74 @@
+"""Profiles (TOML files in deploy/profiles/) to a validated RunConfig, with one-line errors."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from core.config import RunConfig
+
+PROFILE_DIR = Path(__file__).resolve().parent.parent / "deploy" / "profiles"
+DEFAULT_PROFILE = "cartpole-irawc"
+
+
+class ConfigError(ValueError):
+    """A bad profile or command-line value; the message names the field."""
+
+
+def resolve_profile(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.exists():
+            raise ConfigError(f"profile file {p} does not exist")
+        return p
+    p = PROFILE_DIR / f"{name_or_path}.toml"
+    if not p.exists():
+        known = sorted(q.stem for q in PROFILE_DIR.glob("*.toml"))
+        raise ConfigError(f"unknown profile {name_or_path!r}; known: {', '.join(known)}")
+    return p
+
+
+def _set(d: dict[str, Any], dotted: str, value: Any) -> None:
+    *path, last = dotted.split(".")
+    for part in path:
+        d = d.setdefault(part, {})
+    d[last] = value
+
+
+def build_config(profile: str | None, overrides: dict[str, Any] | None = None) -> RunConfig:
+    data: dict[str, Any] = {}
+    if profile is not None:
+        path = resolve_profile(profile)
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    for k, v in (overrides or {}).items():
+        if v is not None:
+            _set(data, k, v)
+    try:
+        return RunConfig.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        field = ".".join(str(x) for x in err["loc"]) or "(config)"
+        more = f" (and {e.error_count() - 1} more)" if e.error_count() > 1 else ""
+        raise ConfigError(
+            f"config field {field}: {err['msg']} (got {err.get('input')!r}){more}"
+        ) from None
+
+
+def parse_set(items: list[str]) -> dict[str, Any]:
+    """``--set algorithm.minibatch=64`` values, parsed as TOML scalars when possible."""
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set expects key=value, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = tomllib.loads(f"v = {v}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[k.strip()] = v
+    return out

@@ -1,0 +1,121 @@
+"""Recorder process: writes every message of the run to one MCAP file, the bytes exactly as
+they travelled, each channel under its model's JSON Schema (``jsonschema``/``json``), so the
+file describes itself and opens in Foxglove. Chunks are flushed at least once a second: a crash
+loses at most the last second.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from pathlib import Path
+
+from mcap.writer import CompressionType, Writer
+
+from core.config import RunConfig
+from core.seeding import derive_seeds
+from messages import TOPICS, key, topic_of
+from services.bus import Bus
+from services.runtime import StopFlag, setup_logging
+
+FLUSH_PERIOD_S = 0.5
+
+
+def recording_path(cfg: RunConfig) -> Path:
+    return Path(cfg.recordings_dir) / f"{cfg.run_id}.mcap"
+
+
+def versions() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for dist in ("intensive-rl", "eclipse-zenoh", "mcap", "numpy", "torch", "pydantic"):
+        try:
+            out[dist] = md.version(dist)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+class McapRecording:
+    """One run's MCAP writer with a channel per topic registered up front."""
+
+    def __init__(self, path: Path, cfg: RunConfig) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.f = open(path, "wb")  # noqa: SIM115 - closed in finish()
+        self.w = Writer(self.f, compression=CompressionType.ZSTD)
+        self.w.start(profile="", library="intensive-rl")
+        self.channels: dict[str, int] = {}
+        for suffix, topic in TOPICS.items():
+            schema = self.w.register_schema(
+                name=f"irl.{topic.model.__name__}", encoding="jsonschema",
+                data=json.dumps(topic.model.model_json_schema()).encode(),
+            )
+            self.channels[key(cfg.run_id, suffix)] = self.w.register_channel(
+                topic=key(cfg.run_id, suffix), message_encoding="json", schema_id=schema,
+            )
+        self.seq: dict[int, int] = {}
+        self.count = 0
+        self.last_flush = time.monotonic()
+
+    def write(self, key_expr: str, payload: bytes, publish_ns: int) -> None:
+        ch = self.channels[key_expr]
+        n = self.seq.get(ch, 0)
+        self.seq[ch] = n + 1
+        self.w.add_message(ch, log_time=time.time_ns(), data=payload,
+                           publish_time=publish_ns, sequence=n)
+        self.count += 1
+        if time.monotonic() - self.last_flush >= FLUSH_PERIOD_S:
+            self.flush()
+
+    def flush(self) -> None:
+        self.w.flush()
+        self.last_flush = time.monotonic()
+
+    def finish(self) -> None:
+        self.w.finish()
+        self.f.close()
+
+
+def run(cfg: RunConfig) -> None:
+    log = setup_logging("recorder")
+    stop = StopFlag()
+    bus = Bus(cfg, "recorder")
+    inbox = bus.subscribe("**")
+    path = recording_path(cfg)
+    rec = McapRecording(path, cfg)
+    seeds = derive_seeds(cfg.seed)
+    rec.w.add_metadata("run", {"config": cfg.model_dump_json(), "seeds": json.dumps(seeds),
+                               "versions": json.dumps(versions())})
+    bus.declare_alive()
+    # The run metadata as a message too, so a bus viewer sees it; recorded like any other.
+    bus.publish("recorder/meta", 0.0, config=cfg.model_dump(mode="json"), seeds=seeds,
+                versions=versions())
+    log.info("recording to %s", path)
+    quiet_since = None
+    try:
+        while True:
+            item = inbox.get_raw(timeout=0.1)
+            if item is None:
+                if rec.count and time.monotonic() - rec.last_flush >= FLUSH_PERIOD_S:
+                    rec.flush()
+                if stop():  # drain: stop once the bus has been quiet for a moment
+                    quiet_since = quiet_since or time.monotonic()
+                    if time.monotonic() - quiet_since > 0.3:
+                        break
+                continue
+            quiet_since = None
+            k, payload = item
+            if topic_of(k) is None or k not in rec.channels:
+                inbox._reject(f"unknown topic {k}")
+                continue
+            try:
+                publish_ns = int(json.loads(payload)["wall_time"] * 1e9)
+            except (ValueError, KeyError, TypeError):
+                publish_ns = time.time_ns()  # stored anyway: the record keeps what was sent
+            rec.write(k, payload, publish_ns)
+    finally:
+        rec.finish()
+        bus.close()
+        log.info("wrote %d messages to %s", rec.count, path)

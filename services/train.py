@@ -1,0 +1,54 @@
+"""``irl train``: the lockstep run in one process (core/runner.py), for long experiments.
+
+Writes ``<out>/<run_id>-seed<k>.json`` (config and per-trial steps, reward, end) and a
+learning-curve PNG; the figures in docs/results.md come from these files.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from core.config import RunConfig
+from core.metrics import step_weighted_curve
+from core.runner import run_lockstep
+
+
+def train(cfg: RunConfig, out_dir: str | Path) -> Path:
+    import torch
+
+    torch.set_num_threads(1)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / f"{cfg.run_id}-seed{cfg.seed}"
+    rows: list[list] = []
+    t0 = time.monotonic()
+
+    def save() -> None:
+        stem.with_suffix(".json").write_text(json.dumps(
+            {"config": cfg.model_dump(mode="json"), "columns": ["steps", "total_reward",
+             "terminal", "wall_s"], "trials": rows}))
+
+    def on_trial(rec, algo) -> None:
+        rows.append([rec.steps, rec.total_reward, rec.terminal, round(time.monotonic() - t0, 2)])
+        if len(rows) % 10 == 0:
+            c = step_weighted_curve([r[1] for r in rows[-10:]], [r[0] for r in rows[-10:]])
+            print(f"seed {cfg.seed} trial {len(rows):>5}  avg10 {c[-1]:+.3f}  "
+                  f"updates {algo.total_updates}  {time.monotonic() - t0:7.1f}s", flush=True)
+            save()
+
+    run_lockstep(cfg, on_trial=on_trial)
+    save()
+    _plot(stem, cfg, rows)
+    return stem.with_suffix(".json")
+
+
+def _plot(stem: Path, cfg: RunConfig, rows: list[list]) -> None:
+    from services.replay import Recording, plot
+    from messages import TrialEvent
+
+    rec = Recording(stem.with_suffix(".json"), config=cfg.model_dump(mode="json"))
+    rec.trials = [TrialEvent(run_id=cfg.run_id, seq=i, plant_time=0, wall_time=0, kind="end",
+                             trial=i, steps=r[0], total_reward=r[1]) for i, r in enumerate(rows)]
+    plot(rec, stem.with_suffix(".png"))

@@ -1,0 +1,48 @@
+from __future__ import annotations
+
+import socket
+from pathlib import Path
+
+import pytest
+
+from core.config import RunConfig
+from services.profiles import build_config
+
+
+def free_port_block(n: int = 5) -> int:
+    """A base port with n consecutive free loopback ports (launches in one session differ)."""
+    import random
+
+    for _ in range(200):
+        base = random.randint(20000, 60000)
+        socks = []
+        try:
+            for i in range(n):
+                s = socket.socket()
+                s.bind(("127.0.0.1", base + i))
+                socks.append(s)
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free port block")
+
+
+def launch_config(tmp: Path, run_id: str, **overrides) -> RunConfig:
+    o = {"run_id": run_id, "recordings_dir": str(tmp), "zenoh.base_port": free_port_block()}
+    o.update(overrides)
+    profile = o.pop("profile", "cartpole-irawc")
+    return build_config(profile, o)
+
+
+@pytest.fixture(scope="session")
+def lockstep_recording(tmp_path_factory):
+    """One short four-process lockstep IRAWC run, shared by the pipeline and replay tests."""
+    from services.launcher import launch
+
+    tmp = tmp_path_factory.mktemp("lockstep")
+    cfg = launch_config(tmp, "lock1", **{"stop.trials": 6, "seed": 7})
+    res = launch(cfg, quiet=True)
+    return cfg, res

@@ -1,0 +1,110 @@
+"""Four processes over Zenoh in lockstep: a complete, self-describing, deterministic record."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+
+import numpy as np
+from mcap.reader import make_reader
+
+from core.runner import run_lockstep
+from messages import TOPICS, topic_of
+from services.launcher import launch
+from services.replay import iter_messages
+from tests.conftest import launch_config
+
+
+def transitions(path):
+    return [m for t, m in iter_messages(path, {"explorer/transition"})]
+
+
+def as_tuples(trs):
+    return [
+        (tuple(t.x), tuple(t.u), t.r, tuple(t.x_next), t.logphi, t.terminal, t.trial)
+        for t in trs
+    ]
+
+
+def test_launch_exits_cleanly(lockstep_recording):
+    cfg, res = lockstep_recording
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    assert res.trials == 6 and res.plot is not None and res.plot.exists()
+
+
+def test_mcap_has_every_channel_with_its_schema(lockstep_recording):
+    cfg, res = lockstep_recording
+    with open(res.recording, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = {ch.topic: ch for ch in summary.channels.values()}
+        assert set(topics) == {f"irl/{cfg.run_id}/{s}" for s in TOPICS}
+        for ch in topics.values():
+            schema = summary.schemas[ch.schema_id]
+            assert ch.message_encoding == "json" and schema.encoding == "jsonschema"
+            assert json.loads(schema.data) == topic_of(ch.topic).model.model_json_schema()
+        counts = summary.statistics.channel_message_counts
+        assert all(counts.get(ch.id, 0) > 0 for ch in topics.values())
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert json.loads(meta["run"]["config"])["seed"] == 7
+        assert set(json.loads(meta["run"]["seeds"])) == {"plant", "explorer", "learner"}
+
+
+def test_sequence_numbers_have_no_gaps(lockstep_recording):
+    _cfg, res = lockstep_recording
+    seqs = defaultdict(list)
+    for topic, msg in iter_messages(res.recording):
+        seqs[topic].append(msg.seq)
+    for topic, s in seqs.items():
+        assert sorted(s) == list(range(len(s))), topic
+
+
+def test_one_action_per_state_and_increasing_weight_versions(lockstep_recording):
+    _cfg, res = lockstep_recording
+    states, actions, versions = [], defaultdict(int), []
+    for topic, m in iter_messages(res.recording):
+        if topic == "plant/state":
+            states.append(m)
+        elif topic == "explorer/action":
+            actions[m.step] += 1
+        elif topic == "learner/weights":
+            versions.append(m.version)
+    # every state that does not end a trial gets exactly one answer (the last one may be cut)
+    need = [s.step for s in states if not (s.terminal or s.truncated)]
+    assert all(actions[k] == 1 for k in need)
+    assert set(actions) <= set(need)
+    assert versions == sorted(versions) and len(set(versions)) == len(versions)
+    assert versions[0] == 0 and versions[-1] == len(transitions(res.recording))
+
+
+def test_lockstep_is_deterministic_and_equals_the_in_process_run(lockstep_recording, tmp_path):
+    cfg, res = lockstep_recording
+    first = as_tuples(transitions(res.recording))
+    again = launch(launch_config(tmp_path, "lock2", **{"stop.trials": 6, "seed": 7}), quiet=True)
+    assert as_tuples(transitions(again.recording)) == first
+    inproc = run_lockstep(cfg, keep_transitions=True)
+    assert as_tuples([_Msg(t) for t in inproc.transitions]) == first
+    other = launch(launch_config(tmp_path, "lock3", **{"stop.trials": 2, "seed": 8}), quiet=True)
+    assert as_tuples(transitions(other.recording))[:5] != first[:5]
+
+
+class _Msg:
+    """An in-process Transition seen through the message's attribute types."""
+
+    def __init__(self, t):
+        self.x, self.u, self.r, self.x_next = (
+            np.asarray(t.x).tolist(), np.asarray(t.u).tolist(), t.r, np.asarray(t.x_next).tolist()
+        )
+        self.logphi, self.terminal, self.trial = t.logphi, t.terminal, t.trial
+
+
+def test_replay_summary_and_plot(lockstep_recording, tmp_path):
+    from services import replay
+
+    _cfg, res = lockstep_recording
+    rec = replay.load(res.recording)
+    text = replay.summary_text(rec)
+    assert "irl.PlantState" in text and "trials: 6" in text
+    assert len(rec.trials) == 6 and sum(rec.steps) == len(transitions(res.recording))
+    png = replay.plot(rec, tmp_path / "curve.png")
+    assert png.stat().st_size > 10_000
