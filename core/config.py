@@ -58,6 +58,17 @@ class AlgorithmConfig(_Strict):
 class StopConfig(_Strict):
     trials: int | None = Field(None, ge=1, description="stop after this many trials")
     duration_s: float | None = Field(None, gt=0, description="stop after this much wall time")
+    average: float | None = Field(
+        None, description="stop once the step-weighted average of the last 10 trials reaches it"
+    )
+
+    def reached(self, rewards: list[float], steps: list[int]) -> bool:
+        """The trial-count or average-reinforcement stop condition (SPEC-NOTES 14)."""
+        if self.trials is not None and len(rewards) >= self.trials:
+            return True
+        if self.average is None or len(rewards) < 10:
+            return False
+        return sum(rewards[-10:]) / sum(steps[-10:]) >= self.average
 
 
 class ZenohConfig(_Strict):

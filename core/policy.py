@@ -36,4 +36,11 @@ def make_actor(cfg: RunConfig, plant: Plant, rng: np.random.Generator) -> Arctan
 
 
 def make_policy_distribution(cfg: RunConfig, plant: Plant) -> NormalDistribution:
-    return make_distribution(cfg.distribution.kind, plant.action_dim, variance=cfg.distribution.variance)
+    d = cfg.distribution
+    return make_distribution(d.kind, plant.action_dim, variance=d.variance)
+
+
+def make_policy(cfg: RunConfig, plant: Plant) -> Policy:
+    """An explorer's policy; its weights come from the learner (set_flat), not from here."""
+    actor = make_actor(cfg, plant, np.random.default_rng(0))
+    return Policy(actor, make_policy_distribution(cfg, plant), plant)

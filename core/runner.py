@@ -7,6 +7,7 @@ transitions of this runner for a seed; long learning experiments (docs/results.m
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -15,7 +16,7 @@ import numpy as np
 from core.algorithms import Algorithm, Transition, make_algorithm
 from core.config import RunConfig
 from core.plants import Plant, make_plant
-from core.policy import Policy, make_actor, make_policy_distribution
+from core.policy import make_policy
 from core.seeding import derive_seeds
 
 
@@ -25,6 +26,7 @@ class TrialRecord:
     steps: int
     total_reward: float
     terminal: bool  # ended at an unacceptable state (the track bound)
+    x0: tuple[float, ...] = ()  # the trial's initial state
 
 
 @dataclass
@@ -65,16 +67,17 @@ def run_lockstep(
     seeds = derive_seeds(cfg.seed)
     plant = build_plant(cfg)
     algo = make_algorithm(cfg, plant, seeds["learner"])
-    policy = Policy(make_actor(cfg, plant, np.random.default_rng(0)), make_policy_distribution(cfg, plant), plant)
+    policy = make_policy(cfg, plant)
     rng = np.random.default_rng(seeds["explorer"])
     out = RunResult(algorithm=algo)
-    n_trials = cfg.stop.trials or 1
+    if cfg.stop.trials is None and cfg.stop.average is None and max_steps is None:
+        raise ValueError("an in-process run needs stop.trials, stop.average or max_steps")
     steps = 0
     x, _ = plant.reset(seed=seeds["plant"])
-    for trial in range(n_trials):
+    for trial in itertools.count():
         if trial > 0:
             x, _ = plant.reset()
-        total, n = 0.0, 0
+        total, n, x0 = 0.0, 0, tuple(float(v) for v in x)
         while True:
             policy.actor.set_flat(algo.actor.get_flat())
             dec = policy.act(x, rng)
@@ -95,10 +98,12 @@ def run_lockstep(
             x = res.obs
             if res.terminated or res.truncated or (max_steps and steps >= max_steps):
                 break
-        rec = TrialRecord(trial, n, total, res.terminated)
+        rec = TrialRecord(trial, n, total, res.terminated, x0)
         out.trials.append(rec)
         if on_trial:
             on_trial(rec, algo)
-        if max_steps and steps >= max_steps:
+        if (max_steps and steps >= max_steps) or cfg.stop.reached(
+            [t.total_reward for t in out.trials], [t.steps for t in out.trials]
+        ):
             break
     return out

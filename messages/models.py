@@ -33,6 +33,9 @@ class PlantState(Header):
     force: float | None = Field(None, description="force applied over the last period")
     answered_step: int | None = Field(None, description="step whose action was applied")
     action_missed: bool = Field(False, description="realtime: no action by its deadline")
+    action_latency: float | None = Field(
+        None, ge=0, description="seconds from publishing the previous state to its action's arrival"
+    )
     deadline_misses: int = Field(0, ge=0, description="running count of missed actions")
 
 

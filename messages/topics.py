@@ -1,4 +1,7 @@
-"""Key-expression layout: ``irl/<run_id>/<process>/<topic>``; liveliness ``irl/<run_id>/alive/<process>``."""
+"""Key-expression layout: ``irl/<run_id>/<process>/<topic>``.
+
+Liveliness tokens: ``irl/<run_id>/alive/<process>``.
+"""
 
 from __future__ import annotations
 

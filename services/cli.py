@@ -6,7 +6,11 @@ import argparse
 import sys
 import time
 
-from services.profiles import DEFAULT_PROFILE, ConfigError, build_config, parse_set
+from services.profiles import CLEAR, DEFAULT_PROFILE, ConfigError, build_config, parse_set
+
+
+def _average(v: str):
+    return CLEAR if v.lower() in ("off", "none") else float(v)
 
 
 def _run_overrides(a: argparse.Namespace) -> dict:
@@ -16,6 +20,8 @@ def _run_overrides(a: argparse.Namespace) -> dict:
         "recordings_dir": a.recordings,
     }
     o.update(parse_set(a.set))
+    if a.until is not None:
+        o["stop.average"] = a.until
     return o
 
 
@@ -26,6 +32,8 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--trials", type=int, help="stop after this many trials")
     p.add_argument("--duration", type=float, help="stop after this many seconds of wall time")
+    p.add_argument("--until", type=_average, metavar="AVG|off",
+                   help="stop when 10 trials average AVG (step-weighted); 'off' disables")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any config field, e.g. algorithm.minibatch=64")
     p.add_argument("--recordings", help="directory for the MCAP file (recordings/)")

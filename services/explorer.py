@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from core.config import RunConfig
-from core.policy import Decision, Policy, make_actor, make_policy_distribution
+from core.policy import Decision, make_policy
 from core.runner import build_plant
 from core.seeding import derive_seeds
 from messages import PlantState, PolicyWeights
@@ -38,9 +38,7 @@ def run(cfg: RunConfig) -> None:
 
 def _loop(cfg: RunConfig, bus: Bus, states, weights, stop: StopFlag, log) -> None:
     plant = build_plant(cfg)
-    policy = Policy(
-        make_actor(cfg, plant, np.random.default_rng(0)), make_policy_distribution(cfg, plant), plant
-    )
+    policy = make_policy(cfg, plant)
     rng = np.random.default_rng(derive_seeds(cfg.seed)["explorer"])
     lockstep = cfg.clock == "lockstep"
     version = -1

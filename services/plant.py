@@ -44,6 +44,8 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
     dt = plant.dt
     guard = cfg.action_guard_ms / 1000.0
     step, trial, misses = 0, 0, 0
+    rewards: list[float] = []
+    lengths: list[int] = []
     x, _ = plant.reset(seed=derive_seeds(cfg.seed)["plant"])
     t0 = time.monotonic() + 0.05
 
@@ -54,7 +56,11 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
         while (left := t - time.monotonic()) > 0:
             time.sleep(min(left, 0.05))
 
+    sent_at = 0.0  # monotonic time the current state went out
+
     def publish_state(**kw) -> None:
+        nonlocal sent_at
+        sent_at = time.monotonic()
         bus.publish("plant/state", step * dt, step=step, trial=trial, x=x.tolist(),
                     deadline_misses=misses, **kw)
 
@@ -71,12 +77,14 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
             msg = actions.get(Action, cfg.run_id, timeout=timeout)
             if msg is not None and msg.step == step:
                 act = msg
+                latency = time.monotonic() - sent_at
             elif realtime and time.monotonic() >= deadline(step + 1) - guard:
                 break
         if stop():
             break
         missed = act is None
         if missed:
+            latency = None
             misses += 1
             u = np.array([force])  # hold the previous force
         else:
@@ -94,14 +102,16 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
             sleep_until(deadline(step))
         publish_state(trial_step=trial_step, reward=res.reward, terminal=res.terminated,
                       truncated=res.truncated, force=force, answered_step=step - 1,
-                      action_missed=missed)
+                      action_missed=missed, action_latency=latency)
         if not (res.terminated or res.truncated):
             continue
         bus.publish("plant/trial", step * dt, kind="end", trial=trial, steps=trial_step,
                     total_reward=total, deadline_misses=misses,
                     reason="unacceptable" if res.terminated else "timeout")
         trial += 1
-        if cfg.stop.trials is not None and trial >= cfg.stop.trials:
+        rewards.append(total)
+        lengths.append(trial_step)
+        if cfg.stop.reached(rewards, lengths):
             break
         x, _ = plant.reset()
         step += 1  # the reset takes a control period of its own

@@ -14,6 +14,9 @@ PROFILE_DIR = Path(__file__).resolve().parent.parent / "deploy" / "profiles"
 DEFAULT_PROFILE = "cartpole-irawc"
 
 
+CLEAR = object()  # an override value that removes the profile's setting (back to default)
+
+
 class ConfigError(ValueError):
     """A bad profile or command-line value; the message names the field."""
 
@@ -47,7 +50,9 @@ def build_config(profile: str | None, overrides: dict[str, Any] | None = None) -
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"{path}: not valid TOML: {e}") from None
     for k, v in (overrides or {}).items():
-        if v is not None:
+        if v is CLEAR:
+            _set(data, k, None)
+        elif v is not None:
             _set(data, k, v)
     try:
         return RunConfig.model_validate(data)

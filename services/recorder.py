@@ -6,6 +6,7 @@ loses at most the last second.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import platform
 import time
@@ -31,10 +32,8 @@ def versions() -> dict[str, str]:
 
     out = {"python": platform.python_version()}
     for dist in ("intensive-rl", "eclipse-zenoh", "mcap", "numpy", "torch", "pydantic"):
-        try:
+        with contextlib.suppress(md.PackageNotFoundError):
             out[dist] = md.version(dist)
-        except md.PackageNotFoundError:
-            pass
     return out
 
 

@@ -117,7 +117,8 @@ def plot(rec: Recording, out: str | Path | None = None, window: int = 10) -> Pat
             ax.plot(trial[window - 1:], curve, lw=2, label=f"step-weighted, {window} trials")
     plant = rec.config.get("plant", {}).get("name", "")
     if plant in THRESHOLDS:
-        ax.axhline(THRESHOLDS[plant], ls="--", color="k", lw=1, label=f"threshold {THRESHOLDS[plant]}")
+        thr = THRESHOLDS[plant]
+        ax.axhline(thr, ls="--", color="k", lw=1, label=f"threshold {thr}")
     a = rec.config.get("algorithm", {}).get("name", "?")
     ax.set(xlabel="trial", ylabel="average reinforcement",
            title=f"{plant} / {a} / seed {rec.config.get('seed')} ({rec.config.get('clock')})",

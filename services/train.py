@@ -28,10 +28,11 @@ def train(cfg: RunConfig, out_dir: str | Path) -> Path:
     def save() -> None:
         stem.with_suffix(".json").write_text(json.dumps(
             {"config": cfg.model_dump(mode="json"), "columns": ["steps", "total_reward",
-             "terminal", "wall_s"], "trials": rows}))
+             "terminal", "wall_s", "x0"], "trials": rows}))
 
     def on_trial(rec, algo) -> None:
-        rows.append([rec.steps, rec.total_reward, rec.terminal, round(time.monotonic() - t0, 2)])
+        rows.append([rec.steps, rec.total_reward, rec.terminal, round(time.monotonic() - t0, 2),
+                     list(rec.x0)])
         if len(rows) % 10 == 0:
             c = step_weighted_curve([r[1] for r in rows[-10:]], [r[0] for r in rows[-10:]])
             print(f"seed {cfg.seed} trial {len(rows):>5}  avg10 {c[-1]:+.3f}  "
@@ -45,8 +46,8 @@ def train(cfg: RunConfig, out_dir: str | Path) -> Path:
 
 
 def _plot(stem: Path, cfg: RunConfig, rows: list[list]) -> None:
-    from services.replay import Recording, plot
     from messages import TrialEvent
+    from services.replay import Recording, plot
 
     rec = Recording(stem.with_suffix(".json"), config=cfg.model_dump(mode="json"))
     rec.trials = [TrialEvent(run_id=cfg.run_id, seq=i, plant_time=0, wall_time=0, kind="end",

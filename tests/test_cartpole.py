@@ -18,7 +18,7 @@ def reference_rhs(sg: int, F: float):
     g, mc, mp, l, muc, mup = P.g, P.m_c, P.m_p, P.l, P.mu_c, P.mu_p  # noqa: E741
 
     def f(_t, s):
-        z, zd, w, wd = s
+        _z, zd, w, wd = s
         wdd = (
             ((-F - mp * l * wd**2 * np.sin(w) + muc * sg) / (mc + mp)) * np.cos(w)
             + g * np.sin(w)
@@ -34,10 +34,7 @@ def reference_period(s0: np.ndarray, F: float) -> np.ndarray:
     """DOP853 at rtol 1e-12 over one period, restarted at every reversal of z_dot."""
     t, s = 0.0, np.array(s0, dtype=float)
     while t < P.dt - 1e-15:
-        if s[1] != 0:
-            sg = int(np.sign(s[1]))
-        else:
-            sg = int(np.sign(reference_rhs(0, F)(0, s)[1]))
+        sg = int(np.sign(s[1])) if s[1] != 0 else int(np.sign(reference_rhs(0, F)(0, s)[1]))
         ev = lambda _t, y: y[1]  # noqa: E731
         ev.terminal, ev.direction = True, -sg  # only a reversal, not the start at 0
         sol = solve_ivp(reference_rhs(sg, F), (t, P.dt), s, method="DOP853",

@@ -130,7 +130,7 @@ def test_intensity_schedule_is_min_n1_D_n_inf_with_carry():
     from core.algorithms import Transition
 
     owed = []
-    for i in range(6000):
+    for _i in range(6000):
         tr = Transition(np.zeros(4), np.zeros(1), 0.0, np.zeros(4), 0.0, False, 0)
         owed.append(algo.observe(tr))
     assert owed[:4] == [0, 0, 1, 1]  # 0.25, 0.75, 1.5, 2.5 owed in total by #D = 1..4

@@ -27,7 +27,7 @@ def as_tuples(trs):
 
 
 def test_launch_exits_cleanly(lockstep_recording):
-    cfg, res = lockstep_recording
+    _cfg, res = lockstep_recording
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     assert res.trials == 6 and res.plot is not None and res.plot.exists()
 

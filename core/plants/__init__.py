@@ -1,7 +1,7 @@
 """Plants behind one gymnasium-style interface (``reset``/``step``)."""
 
 from core.plants.base import Plant, StepResult
-from core.plants.cartpole import CartPoleSwingUp, CartPoleParams
+from core.plants.cartpole import CartPoleParams, CartPoleSwingUp
 
 PLANTS: dict[str, type[Plant]] = {"cartpole": CartPoleSwingUp}
 

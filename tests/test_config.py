@@ -1,0 +1,65 @@
+"""Bad profiles and command-line values fail before any process starts, naming the field."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from services.profiles import ConfigError, build_config, parse_set
+
+
+def test_profiles_load_with_table_7_4_values():
+    irawc = build_config("cartpole-irawc")
+    a = irawc.algorithm
+    assert (a.name, a.beta_actor, a.beta_critic, a.n_inf, a.n1) == ("irawc", 1e-3, 1e-3, 1000, 0.25)
+    assert (a.hidden_actor, a.hidden_critic, a.gamma, a.rho_b) == (20, 40, 0.95, 5.0)
+    rawc = build_config("cartpole-rawc").algorithm
+    assert (rawc.name, rawc.beta_actor, rawc.beta_critic) == ("rawc", 3e-3, 3e-3)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        ({"algorithm.beta_actor": -1.0}, "algorithm.beta_actor"),
+        ({"algorithm.name": "sarsa"}, "algorithm.name"),
+        ({"clock": "sometimes"}, "clock"),
+        ({"distribution.variance": 0.0}, "distribution"),
+        ({"algorithm.bogus": 1}, "algorithm.bogus"),
+        ({"run_id": "has space"}, "run_id"),
+        ({"zenoh.base_port": 80}, "zenoh.base_port"),
+    ],
+)
+def test_bad_values_name_the_field(overrides, field):
+    with pytest.raises(ConfigError) as e:
+        build_config("cartpole-irawc", overrides)
+    assert f"config field {field}" in str(e.value)
+    assert "\n" not in str(e.value)
+
+
+def test_unknown_profile_and_bad_set():
+    with pytest.raises(ConfigError, match="unknown profile"):
+        build_config("no-such-profile")
+    with pytest.raises(ConfigError, match="key=value"):
+        parse_set(["algorithm.minibatch"])
+    assert parse_set(["algorithm.minibatch=64", "clock=realtime"]) == {
+        "algorithm.minibatch": 64, "clock": "realtime"}
+
+
+def test_cli_reports_one_line_and_starts_nothing(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "services", "launch", "--set", "algorithm.n1=-3",
+         "--recordings", str(tmp_path)],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "algorithm.n1" in r.stderr
+    assert list(tmp_path.iterdir()) == []  # no config, no log, no recording: nothing started
+
+
+def test_until_off_clears_the_profile_average():
+    from services.profiles import CLEAR
+
+    assert build_config("cartpole-irawc").stop.average == 0.75
+    assert build_config("cartpole-irawc", {"stop.average": CLEAR}).stop.average is None

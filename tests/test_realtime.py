@@ -1,0 +1,37 @@
+"""Wall-clock behaviour: the plant keeps its 0.1 s period while the learner saturates a core."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.launcher import launch
+from services.replay import iter_messages
+from tests.conftest import launch_config
+
+
+@pytest.mark.realtime
+def test_realtime_period_holds_with_the_learner_busy(tmp_path):
+    # n1 and n_inf so large that the internal loop never catches up: the learner is always busy.
+    cfg = launch_config(tmp_path, "rt1", **{
+        "clock": "realtime", "stop.duration_s": 20.0, "stop.trials": None,
+        "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
+    })
+    res = launch(cfg, quiet=True)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    states, stats = [], []
+    for topic, m in iter_messages(res.recording, {"plant/state", "learner/stats"}):
+        (states if topic == "plant/state" else stats).append(m)
+    t = np.array([s.wall_time for s in states])
+    period = np.diff(t)
+    lat = np.array([s.action_latency for s in states if s.action_latency is not None])
+    upd = np.array([s.updates for s in stats[1:]])
+    print(f"{len(states)} states, mean period {1e3 * period.mean():.3f} ms, "
+          f"p99 |period - 100 ms| {1e3 * np.percentile(np.abs(period - 0.1), 99):.3f} ms, "
+          f"latency p50 {1e3 * np.median(lat):.2f} ms p99 {1e3 * np.percentile(lat, 99):.2f} ms, "
+          f"learner updates/step median {np.median(upd):.0f}")
+    assert len(states) >= 190  # ~20 s at 10 Hz
+    assert abs(period.mean() - 0.1) < 1e-3
+    assert not any(s.action_missed for s in states)
+    assert states[-1].deadline_misses == 0
+    assert np.median(upd) >= 100  # the learner really was busy learning meanwhile
