@@ -54,6 +54,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", type=int, nargs="+", help="several seeds, one after another")
     p.add_argument("--out", default="runs", help="directory for per-seed JSON curves and PNG")
 
+    p = sub.add_parser("results", help="results tables and curves from `irl train` outputs")
+    p.add_argument("runs", nargs="+", help="JSON files written by irl train")
+    p.add_argument("--plot", help="PNG of the mean learning curves per algorithm")
+
     p = sub.add_parser("replay", help="read a recording")
     rs = p.add_subparsers(dest="replay_cmd", required=True)
     q = rs.add_parser("summary", help="config, channels, message counts, trials")
@@ -86,6 +90,10 @@ def main(argv: list[str] | None = None) -> None:
             o = _run_overrides(a)
             for seed in a.seeds or [None]:
                 train(build_config(a.profile, {**o, "seed": seed or a.seed}), a.out)
+        elif a.cmd == "results":
+            from services.results import report
+
+            print(report(a.runs, a.plot))
         elif a.cmd == "replay":
             from services import replay
 

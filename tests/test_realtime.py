@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from services.launcher import launch
+from services.profiles import CLEAR
 from services.replay import iter_messages
 from tests.conftest import launch_config
 
@@ -14,7 +15,7 @@ from tests.conftest import launch_config
 def test_realtime_period_holds_with_the_learner_busy(tmp_path):
     # n1 and n_inf so large that the internal loop never catches up: the learner is always busy.
     cfg = launch_config(tmp_path, "rt1", **{
-        "clock": "realtime", "stop.duration_s": 20.0, "stop.trials": None,
+        "clock": "realtime", "stop.duration_s": 20.0, "stop.trials": CLEAR, "stop.average": CLEAR,
         "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
     })
     res = launch(cfg, quiet=True)

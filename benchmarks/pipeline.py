@@ -1,0 +1,74 @@
+"""The four-process pipeline over Zenoh: lockstep throughput and realtime latency / jitter.
+
+    python -m benchmarks.pipeline lockstep [--trials 20]
+    python -m benchmarks.pipeline realtime [--seconds 60]
+
+lockstep: plant steps per second of plant, explorer, learner and recorder together, for RAWC
+(one update per step: the bus's cost) and IRAWC (Table 7.4 intensity); plus MCAP bytes per step.
+realtime: the latency from publishing a state to its action's arrival at the plant (p50, p99)
+and the control period's jitter while the learner is kept busy (n1, n_inf so large the internal
+loop never catches up), all read from the recording.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+
+import numpy as np
+
+from services.launcher import launch
+from services.profiles import CLEAR, build_config
+from services.replay import iter_messages
+from tests.conftest import free_port_block
+
+
+def _states(path):
+    return [m for _t, m in iter_messages(path, {"plant/state"})]
+
+
+def lockstep(trials: int) -> None:
+    tmp = tempfile.mkdtemp()
+    for profile, extra in (("cartpole-rawc", {}), ("cartpole-irawc", {})):
+        cfg = build_config(profile, {"run_id": f"bench-{profile}", "recordings_dir": tmp,
+                                     "stop.trials": trials, "stop.average": CLEAR,
+                                     "zenoh.base_port": free_port_block(), **extra})
+        res = launch(cfg, quiet=True)
+        st = _states(res.recording)
+        span = st[-1].wall_time - st[0].wall_time
+        size = res.recording.stat().st_size
+        print(f"{profile:<15} {len(st):>6} steps in {span:6.1f} s: {len(st) / span:7.1f} "
+              f"steps/s; MCAP {size / len(st):6.0f} bytes per step")
+
+
+def realtime(seconds: float) -> None:
+    tmp = tempfile.mkdtemp()
+    cfg = build_config("cartpole-irawc", {
+        "run_id": "bench-rt", "recordings_dir": tmp, "clock": "realtime",
+        "stop.duration_s": seconds, "stop.trials": CLEAR, "stop.average": CLEAR,
+        "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
+        "zenoh.base_port": free_port_block()})
+    res = launch(cfg, quiet=True)
+    st = _states(res.recording)
+    t = np.array([s.wall_time for s in st])
+    period = np.diff(t) * 1e3
+    dev = np.abs(period - 100.0)
+    lat = np.array([s.action_latency for s in st if s.action_latency is not None]) * 1e3
+    print(f"{len(st)} states over {t[-1] - t[0]:.1f} s; deadline misses {st[-1].deadline_misses}")
+    print(f"period: mean {period.mean():.4f} ms, |period - 100 ms| p50 {np.median(dev):.3f} "
+          f"p99 {np.percentile(dev, 99):.3f} max {dev.max():.3f} ms")
+    print(f"state -> action latency: p50 {np.median(lat):.2f} ms, p99 "
+          f"{np.percentile(lat, 99):.2f} ms, max {lat.max():.2f} ms")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("mode", choices=["lockstep", "realtime"])
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    a = ap.parse_args()
+    lockstep(a.trials) if a.mode == "lockstep" else realtime(a.seconds)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,106 @@
+"""``irl results RUN.json ...``: the figures of docs/results.md from ``irl train`` outputs.
+
+Per run: trials until the step-weighted 10-trial average first reaches the threshold, the
+step-weighted average over trials 201-300 (when present), the fraction of those trials that end
+at the track bound, and the plant time used. Runs of one algorithm are drawn together: the mean
+learning curve of the seeds with a min-max band.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from core.metrics import step_weighted_average, step_weighted_curve, trials_to_threshold
+
+
+def load_run(path: Path) -> dict:
+    d = json.loads(path.read_text())
+    cols = d["columns"]
+    rows = d["trials"]
+    col = {c: [r[i] for r in rows] for i, c in enumerate(cols)}
+    return {"path": path, "config": d["config"], **col}
+
+
+def run_row(run: dict, threshold: float, late=(200, 300)) -> dict:
+    r, s, term = np.array(run["total_reward"]), np.array(run["steps"]), np.array(run["terminal"])
+    hit = trials_to_threshold(r, s, threshold)
+    lo, hi = late
+    out = {
+        "algorithm": run["config"]["algorithm"]["name"],
+        "seed": run["config"]["seed"],
+        "trials": len(r),
+        "to_threshold": hit,
+        "plant_hours_to_threshold": float(s[:hit].sum() * 0.1 / 3600) if hit else None,
+        "wall_s": run["wall_s"][-1] if run.get("wall_s") else None,
+    }
+    if len(r) >= hi:
+        out["late_average"] = step_weighted_average(r[lo:hi], s[lo:hi])
+        out["late_min_window"] = float(step_weighted_curve(r[lo:hi], s[lo:hi]).min())
+        out["late_bound_fraction"] = float(term[lo:hi].mean())
+    out["last100_average"] = step_weighted_average(r[-100:], s[-100:])
+    out["last100_bound_fraction"] = float(term[-100:].mean())
+    return out
+
+
+def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
+    for name, runs in sorted(groups.items()):
+        curves = [step_weighted_curve(r["total_reward"], r["steps"]) for r in runs]
+        n = min(len(c) for c in curves)
+        C = np.stack([c[:n] for c in curves])
+        x = np.arange(10, 10 + n)
+        seeds = ", ".join(str(r["config"]["seed"]) for r in runs)
+        ax.plot(x, C.mean(0), lw=2, label=f"{name} (mean of seeds {seeds})")
+        ax.fill_between(x, C.min(0), C.max(0), alpha=0.2)
+    ax.axhline(threshold, ls="--", color="k", lw=1, label=f"threshold {threshold}")
+    ax.set(xlabel="trial", ylabel="average reinforcement (step-weighted, 10 trials)",
+           ylim=(-1.5, 1.1), title="Cart-Pole Swing-Up, lockstep, Table 7.4 parameters")
+    if max(len(r["steps"]) for rs in groups.values() for r in rs) > 1000:
+        ax.set_xscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def report(paths: list[str], out: str | None, threshold: float = 0.75) -> str:
+    runs = [load_run(Path(p)) for p in paths]
+    lines = ["| algorithm | seed | trials run | trials to 0.75 | plant time to 0.75 | "
+             "avg. trials 201-300 | worst 10-trial window 201-300 | bound hits 201-300 | "
+             "avg. last 100 | bound hits last 100 |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    groups: dict[str, list[dict]] = defaultdict(list)
+    for run in runs:
+        row = run_row(run, threshold)
+        groups[row["algorithm"] + _variant(run)].append(run)
+
+        def f(v, fmt):
+            return "-" if v is None else format(v, fmt)
+
+        lines.append(
+            f"| {row['algorithm']}{_variant(run)} | {row['seed']} | {row['trials']} | "
+            f"{f(row['to_threshold'], 'd')} | {f(row['plant_hours_to_threshold'], '.2f')} h | "
+            f"{f(row.get('late_average'), '.3f')} | {f(row.get('late_min_window'), '.3f')} | "
+            f"{f(row.get('late_bound_fraction'), '.1%')} | {row['last100_average']:.3f} | "
+            f"{row['last100_bound_fraction']:.1%} |"
+        )
+    if out:
+        png = plot_runs(groups, Path(out), threshold)
+        lines.append(f"\n![learning curves]({png.name})")
+    return "\n".join(lines)
+
+
+def _variant(run: dict) -> str:
+    mb = run["config"]["algorithm"].get("minibatch", 32)
+    return "" if run["config"]["algorithm"]["name"] == "rawc" or mb == 32 else f" (minibatch {mb})"
