@@ -123,6 +123,13 @@ def plot(rec: Recording, out: str | Path | None = None, window: int = 10) -> Pat
     ax.set(xlabel="trial", ylabel="average reinforcement",
            title=f"{plant} / {a} / seed {rec.config.get('seed')} ({rec.config.get('clock')})",
            ylim=(-1.5, 1.1))
+    return save_figure(fig, ax, out)
+
+
+def save_figure(fig, ax, out: Path) -> Path:
+    """The common finish of every learning-curve figure."""
+    import matplotlib.pyplot as plt
+
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     fig.tight_layout()

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from core.metrics import step_weighted_average, step_weighted_curve, trials_to_threshold
+from services.replay import save_figure
 
 
 def load_run(path: Path) -> dict:
@@ -66,12 +67,7 @@ def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float) -> Pat
            ylim=(-1.5, 1.1), title="Cart-Pole Swing-Up, lockstep, Table 7.4 parameters")
     if max(len(r["steps"]) for rs in groups.values() for r in rs) > 1000:
         ax.set_xscale("log")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, ax, out)
 
 
 def report(paths: list[str], out: str | None, threshold: float = 0.75) -> str:
