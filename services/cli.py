@@ -113,3 +113,6 @@ def main(argv: list[str] | None = None) -> None:
     except FileNotFoundError as e:
         print(f"irl: error: {e}", file=sys.stderr)
         sys.exit(2)
+    except RuntimeError as e:  # a service failed to start or died; the launcher stopped the rest
+        print(f"irl: error: {e}", file=sys.stderr)
+        sys.exit(1)
