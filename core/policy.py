@@ -9,7 +9,7 @@ import torch
 
 from core.approximators import DTYPE, ArctanMLP
 from core.config import RunConfig
-from core.distributions import NormalDistribution, make_distribution
+from core.distributions import ActionDistribution, make_distribution
 from core.plants import Plant
 
 
@@ -20,7 +20,7 @@ class Decision(NamedTuple):
 
 
 class Policy:
-    def __init__(self, actor: ArctanMLP, dist: NormalDistribution, plant: Plant) -> None:
+    def __init__(self, actor: ArctanMLP, dist: ActionDistribution, plant: Plant) -> None:
         self.actor, self.dist, self.plant = actor, dist, plant
 
     def act(self, x: np.ndarray, rng: np.random.Generator) -> Decision:
@@ -32,12 +32,14 @@ class Policy:
 
 
 def make_actor(cfg: RunConfig, plant: Plant, rng: np.random.Generator) -> ArctanMLP:
-    return ArctanMLP(plant.feature_dim, cfg.algorithm.hidden_actor, plant.action_dim, rng)
+    """theta(x; w_theta): as many outputs as phi has parameters (n for a finite set)."""
+    dim = make_policy_distribution(cfg, plant).dim
+    return ArctanMLP(plant.feature_dim, cfg.algorithm.hidden_actor, dim, rng)
 
 
-def make_policy_distribution(cfg: RunConfig, plant: Plant) -> NormalDistribution:
+def make_policy_distribution(cfg: RunConfig, plant: Plant) -> ActionDistribution:
     d = cfg.distribution
-    return make_distribution(d.kind, plant.action_dim, variance=d.variance)
+    return make_distribution(d.kind, plant.action_dim, **d.params)
 
 
 def make_policy(cfg: RunConfig, plant: Plant) -> Policy:
