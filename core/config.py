@@ -1,13 +1,14 @@
 """Typed run configuration. One pydantic model tree, recorded whole in every MCAP file.
 
-Defaults are Table 7.4 (IRAWC column) and section 7.2.2 for the Cart-Pole Swing-Up.
+Defaults are Table 7.4 (IRAWC column; lambda and n2 from its RAWC(lambda) and SIRAWC columns)
+and section 7.2.2 for the Cart-Pole Swing-Up.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
 
 
 class _Strict(BaseModel):
@@ -19,20 +20,63 @@ class PlantConfig(_Strict):
     substeps: int = Field(50, ge=1, description="RK4 sub-steps per control period")
 
 
+_DIST_PARAMS: dict[str, tuple[str, ...]] = {
+    "normal": ("variance",),
+    "lognormal": ("sigma",),
+    "finite": ("controls", "theta_bound"),
+    "ordered": ("sigma", "low", "high"),
+}
+
+
 class DistributionConfig(_Strict):
-    kind: Literal["normal"] = "normal"
+    """phi of section 3.3; each kind takes only its own parameters (``params``)."""
+
+    kind: Literal["normal", "lognormal", "finite", "ordered"] = "normal"
     variance: float | list[float] = Field(4.0, description="C of N(theta, C); Table 7.4: 4")
+    sigma: PositiveFloat | list[PositiveFloat] | None = Field(
+        None, description="lognormal: std of ln u (3.3.2), per coordinate; ordered: sigma (3.3.4)"
+    )
+    controls: list[float] | list[list[float]] | None = Field(
+        None, description="finite: the control values u^1..u^n (3.3.3)"
+    )
+    theta_bound: PositiveFloat | None = Field(
+        None, description="finite: M of theta_i in (-M, M) (3.3.3)"
+    )
+    low: int | None = Field(None, description="ordered: n of U = {n, ..., N} (3.3.4)")
+    high: int | None = Field(None, description="ordered: N of U = {n, ..., N} (3.3.4)")
 
     @model_validator(mode="after")
-    def _positive(self) -> DistributionConfig:
+    def _check(self) -> DistributionConfig:
         v = self.variance if isinstance(self.variance, list) else [self.variance]
         if not v or any(x <= 0 for x in v):
             raise ValueError("variance must be positive")
+        need = _DIST_PARAMS[self.kind]
+        other = {p for ps in _DIST_PARAMS.values() for p in ps} - set(need)
+        # "Set" = not the default, so that a dumped config (all fields) validates again.
+        fields = type(self).model_fields
+        if stray := sorted(p for p in other if getattr(self, p) != fields[p].default):
+            raise ValueError(f"{stray} are not parameters of kind {self.kind!r} (it takes {need})")
+        if missing := [p for p in need if getattr(self, p) is None]:
+            raise ValueError(f"kind {self.kind!r} requires {missing}")
+        if self.kind == "ordered":
+            if isinstance(self.sigma, list):
+                raise ValueError("ordered: sigma must be a single number")
+            if self.low >= self.high:
+                raise ValueError(f"ordered: need low < high, got {self.low}, {self.high}")
+        if self.kind == "finite":
+            c = [tuple(x) if isinstance(x, list) else (x,) for x in self.controls]
+            if len(c) < 2 or len(set(c)) < len(c) or len({len(x) for x in c}) != 1:
+                raise ValueError("finite: need at least 2 distinct controls of one length")
         return self
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """The keyword parameters of ``make_distribution`` for this kind."""
+        return {p: getattr(self, p) for p in _DIST_PARAMS[self.kind]}
 
 
 class AlgorithmConfig(_Strict):
-    name: Literal["rawc", "irawc"] = "irawc"
+    name: Literal["rawc", "rawc_lambda", "sirawc", "irawc"] = "irawc"
     gamma: float = Field(0.95, gt=0, lt=1, description="discount (7.2.2)")
     hidden_actor: int = Field(20, ge=1, description="M^theta")
     hidden_critic: int = Field(40, ge=1, description="M^V")
@@ -44,6 +88,10 @@ class AlgorithmConfig(_Strict):
     theta_low: float = Field(-10.0, description="box of theta for G (7.2.2)")
     theta_high: float = Field(10.0, description="box of theta for G (7.2.2)")
     g_c: float = Field(0.2, gt=0, description="c of G (7.1)")
+    lam: float = Field(
+        0.5, ge=0, le=1, description="lambda of RAWC(lambda)'s traces (Table 4.2); 7.1: 0.5"
+    )
+    n2: int = Field(2000, ge=1, description="SIRAWC: events kept, the n2 most recent (7.1.3)")
     minibatch: int = Field(
         32, ge=1, description="sample gradients evaluated at one point; 1 = per-sample loop"
     )

@@ -3,6 +3,10 @@
 Contiguous growable numpy arrays, float32 for the continuous fields: a cart-pole transition
 takes 4*4 + 4 + 4 + 4*4 + 4 + 1 + 4 = 49 bytes. ``logphi`` stores ln phi_t rather than phi_t:
 the density of an unlikely action underflows float32 long before its logarithm does.
+
+``max_len = n`` bounds D to the n most recent fives (SIRAWC, Table 6.1 step 3: "remove from the
+database all events up to the step t - n"): the arrays grow to n slots and then form a ring, the
+newest five overwriting the oldest in place, so they stay contiguous and nothing is shifted.
 """
 
 from __future__ import annotations
@@ -25,10 +29,16 @@ class Batch(NamedTuple):
 class TransitionDatabase:
     _FIELDS = ("x", "u", "r", "x_next", "logphi", "terminal", "trial")
 
-    def __init__(self, state_dim: int, action_dim: int, capacity: int = 1024) -> None:
+    def __init__(
+        self, state_dim: int, action_dim: int, capacity: int = 1024, max_len: int | None = None
+    ) -> None:
+        if max_len is not None and max_len < 1:
+            raise ValueError("max_len must be at least 1")
         self.state_dim, self.action_dim = state_dim, action_dim
-        self._n = 0
-        self._alloc(capacity)
+        self.max_len = max_len
+        self._n = 0  # fives held
+        self._oldest = 0  # once a bounded database is full: the slot the next five overwrites
+        self._alloc(capacity if max_len is None else min(capacity, max_len))
 
     def _alloc(self, capacity: int) -> None:
         shapes = {
@@ -49,10 +59,13 @@ class TransitionDatabase:
         self.capacity = capacity
 
     def append(self, x, u, r: float, x_next, logphi: float, terminal: bool, trial: int) -> int:
-        """Store one transition; returns its index."""
-        if self._n == self.capacity:
-            self._alloc(2 * self.capacity)
-        i = self._n
+        """Store one transition; returns its index (slot)."""
+        full = self._n == self.capacity
+        if full and (self.max_len is None or self.capacity < self.max_len):
+            grown = 2 * self.capacity
+            self._alloc(grown if self.max_len is None else min(grown, self.max_len))
+            full = False
+        i = self._oldest if full else self._n  # full at max_len: the oldest five goes
         self._x[i] = x
         self._u[i] = u
         self._r[i] = r
@@ -60,7 +73,10 @@ class TransitionDatabase:
         self._logphi[i] = logphi
         self._terminal[i] = terminal
         self._trial[i] = trial
-        self._n += 1
+        if full:
+            self._oldest = (i + 1) % self.capacity
+        else:
+            self._n += 1
         return i
 
     def __len__(self) -> int:
@@ -70,7 +86,8 @@ class TransitionDatabase:
         return Batch(*(getattr(self, "_" + f)[idx] for f in self._FIELDS))
 
     def view(self) -> Batch:
-        """All stored transitions (views, no copy)."""
+        """All stored transitions (views, no copy), in slot order: oldest first until a bounded
+        database wraps, then rotated by the ring."""
         return Batch(*(getattr(self, "_" + f)[: self._n] for f in self._FIELDS))
 
     @property

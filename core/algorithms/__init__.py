@@ -3,14 +3,30 @@
 from core.algorithms.base import Algorithm, Transition
 from core.algorithms.irawc import IRAWC
 from core.algorithms.rawc import RAWC
+from core.algorithms.rawc_lambda import RAWCLambda
+from core.algorithms.sirawc import SIRAWC
 from core.config import RunConfig
 from core.plants import Plant
 
-ALGORITHMS: dict[str, type[Algorithm]] = {"rawc": RAWC, "irawc": IRAWC}
+ALGORITHMS: dict[str, type[Algorithm]] = {
+    "rawc": RAWC,  # Table 4.1
+    "rawc_lambda": RAWCLambda,  # Table 4.2
+    "sirawc": SIRAWC,  # Table 6.1 / 7.1.3
+    "irawc": IRAWC,  # Table 7.2
+}
 
 
 def make_algorithm(cfg: RunConfig, plant: Plant, seed: int) -> Algorithm:
     return ALGORITHMS[cfg.algorithm.name](cfg, plant, seed)
 
 
-__all__ = ["ALGORITHMS", "IRAWC", "RAWC", "Algorithm", "Transition", "make_algorithm"]
+__all__ = [
+    "ALGORITHMS",
+    "IRAWC",
+    "RAWC",
+    "SIRAWC",
+    "Algorithm",
+    "RAWCLambda",
+    "Transition",
+    "make_algorithm",
+]

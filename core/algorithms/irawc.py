@@ -70,9 +70,13 @@ class IRAWC(Algorithm):
 
     def __init__(self, cfg, plant, seed: int) -> None:
         super().__init__(cfg, plant, seed)
-        self.db = TransitionDatabase(plant.state_dim, plant.action_dim)
+        self.db = self._database()
         self.shuffle = Reshuffler(self.rng)
         self._carry = 0.0  # fractional part of n1 #D carried to the next step
+
+    def _database(self) -> TransitionDatabase:
+        """D of Table 7.2 step 3: every five, kept for good."""
+        return TransitionDatabase(self.plant.state_dim, self.plant.action_dim)
 
     def intensity(self, size: int) -> float:
         """Sample updates per control step, Table 7.2 step 4: min(n1 #D, n_inf)."""
