@@ -8,7 +8,8 @@ update is a single in-place add and the weights travel as one list.
 Gradients are written by hand: ``vjp`` back-propagates per-sample output directions and sums the
 parameter gradients over the batch, which is exactly "vector (4.18) backpropagated through the
 network" of section 4.5. tests/test_approximators.py checks it against autograd and finite
-differences.
+differences. ``input_vjp`` back-propagates to the input instead (the Adaptive Critic Designs'
+dQ/du, Tables 7.5 and 7.6; tests/test_hdp.py).
 """
 
 from __future__ import annotations
@@ -65,6 +66,15 @@ class ArctanMLP:
         torch.mm(GA.T, X, out=gW1)
         torch.sum(GA, 0, out=gb1)
         return grad
+
+    def input_vjp(self, cache: tuple[torch.Tensor, ...], G: torch.Tensor) -> torch.Tensor:
+        """(dY_i/dX_i)^T G_i per sample, shape (B, n_in): the gradient with respect to the input.
+
+        The Adaptive Critic Designs need it for dQ/du and dV(S(x, u))/du (Tables 7.5, 7.6).
+        Unlike ``vjp`` it returns a new tensor.
+        """
+        _X, A, _H = cache
+        return ((G @ self.W2) / (1.0 + A * A)) @ self.W1
 
     def get_flat(self) -> np.ndarray:
         return self.params.numpy().copy()

@@ -76,12 +76,17 @@ class DistributionConfig(_Strict):
 
 
 class AlgorithmConfig(_Strict):
-    name: Literal["rawc", "rawc_lambda", "sirawc", "irawc"] = "irawc"
+    name: Literal[
+        "rawc", "rawc_lambda", "sirawc", "irawc", "adhdp", "olmhdp",
+        "irawc_lambda", "sirawc_lambda",
+    ] = "irawc"
     gamma: float = Field(0.95, gt=0, lt=1, description="discount (7.2.2)")
     hidden_actor: int = Field(20, ge=1, description="M^theta")
-    hidden_critic: int = Field(40, ge=1, description="M^V")
+    hidden_critic: int = Field(40, ge=1, description="M^V (AD-HDP: M^Q of its Q, Table 7.8)")
     beta_actor: float = Field(1e-3, gt=0, description="beta^theta, step per sample")
-    beta_critic: float = Field(1e-3, gt=0, description="beta^V, step per sample")
+    beta_critic: float = Field(
+        1e-3, gt=0, description="beta^V, step per sample (AD-HDP: beta^Q, Table 7.8)"
+    )
     n_inf: int = Field(1000, ge=0, description="max absolute intensity of the internal loop")
     n1: float = Field(0.25, ge=0, description="max intensity relative to #D")
     rho_b: float = Field(5.0, gt=0, description="upper bound b of rho (7.1.2)")
@@ -94,6 +99,22 @@ class AlgorithmConfig(_Strict):
     n2: int = Field(2000, ge=1, description="SIRAWC: events kept, the n2 most recent (7.1.3)")
     minibatch: int = Field(
         32, ge=1, description="sample gradients evaluated at one point; 1 = per-sample loop"
+    )
+    lambda_max: float = Field(
+        0.5, ge=0, lt=1,
+        description="IRAWC(lambda): lambda_max, bound of every lambda_i (6.2, (6.15)); 7.1: 0.5",
+    )
+    upsilon_max: float = Field(
+        5.0, gt=0,
+        description="IRAWC(lambda): Upsilon_max, bound of Upsilon_i (6.2, (6.15)); 7.1: 5",
+    )
+    # On-Line Modeling HDP's model networks (Tables 7.6, 7.7, 7.8) and the ACDs' action input.
+    hidden_r: int = Field(40, ge=1, description="M^R of R~ (2.4), OLM-HDP; Table 7.8: 40")
+    hidden_s: int = Field(40, ge=1, description="M^S of S~ (2.5), OLM-HDP; Table 7.8: 40")
+    beta_r: float = Field(0.01, gt=0, description="beta^R of R~, OLM-HDP; Table 7.8: 0.01")
+    beta_s: float = Field(0.01, gt=0, description="beta^S of S~, OLM-HDP; Table 7.8: 0.01")
+    action_scale: float = Field(
+        5.0, gt=0, description="assumed std of u as an input of Q, R~, S~ (7.1; not in 7.8)"
     )
 
     @model_validator(mode="after")

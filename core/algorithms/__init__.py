@@ -1,10 +1,14 @@
 """The learning algorithms, one module per table of the thesis, behind one interface."""
 
+from core.algorithms.adhdp import ADHDP
 from core.algorithms.base import Algorithm, Transition
 from core.algorithms.irawc import IRAWC
+from core.algorithms.irawc_lambda import IRAWCLambda
+from core.algorithms.olmhdp import OLMHDP
 from core.algorithms.rawc import RAWC
 from core.algorithms.rawc_lambda import RAWCLambda
 from core.algorithms.sirawc import SIRAWC
+from core.algorithms.sirawc_lambda import SIRAWCLambda
 from core.config import RunConfig
 from core.plants import Plant
 
@@ -13,6 +17,10 @@ ALGORITHMS: dict[str, type[Algorithm]] = {
     "rawc_lambda": RAWCLambda,  # Table 4.2
     "sirawc": SIRAWC,  # Table 6.1 / 7.1.3
     "irawc": IRAWC,  # Table 7.2
+    "irawc_lambda": IRAWCLambda,  # 6.1, 6.2 / 7.1.3
+    "sirawc_lambda": SIRAWCLambda,  # 6.3 / 7.1.3
+    "adhdp": ADHDP,  # Table 7.5
+    "olmhdp": OLMHDP,  # Table 7.6
 }
 
 
@@ -21,12 +29,16 @@ def make_algorithm(cfg: RunConfig, plant: Plant, seed: int) -> Algorithm:
 
 
 __all__ = [
+    "ADHDP",
     "ALGORITHMS",
     "IRAWC",
+    "OLMHDP",
     "RAWC",
     "SIRAWC",
     "Algorithm",
+    "IRAWCLambda",
     "RAWCLambda",
+    "SIRAWCLambda",
     "Transition",
     "make_algorithm",
 ]

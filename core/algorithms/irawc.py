@@ -12,6 +12,7 @@ Exploration loop (step 3): every five goes into the database D. Internal loop (s
 with rho(d, d0) = min(d / d0, b) (7.1.2) and G of (7.1). ``minibatch`` samples are evaluated at
 the same weights and their steps summed: the number of sample gradients per control step and
 the step per sample are those of the table; ``minibatch = 1`` is the per-sample loop.
+IRAWC(lambda) (irawc_lambda.py) changes step 4(a) only, through ``_samples`` and ``_td``.
 """
 
 from __future__ import annotations
@@ -82,8 +83,12 @@ class IRAWC(Algorithm):
         """Sample updates per control step, Table 7.2 step 4: min(n1 #D, n_inf)."""
         return min(self.a.n1 * size, float(self.a.n_inf))
 
+    def _store(self, tr: Transition) -> int:
+        """Step 3: the five goes into D; returns its slot."""
+        return self.db.append(tr.x, tr.u, tr.r, tr.x_next, tr.logphi, tr.terminal, tr.trial)
+
     def observe(self, tr: Transition) -> int:
-        self.db.append(tr.x, tr.u, tr.r, tr.x_next, tr.logphi, tr.terminal, tr.trial)
+        self._store(tr)
         self.n_observed += 1
         self.begin_step()
         owed = self._carry + self.intensity(len(self.db))
@@ -94,17 +99,11 @@ class IRAWC(Algorithm):
     def update(self, n: int) -> int:
         if n <= 0:
             return 0
-        batch = self.db.gather(self.shuffle.take(n, len(self.db)))
-        X = torch.as_tensor(self.plant.features(batch.x.astype(np.float64)), dtype=DTYPE)
-        Xn = torch.as_tensor(self.plant.features(batch.x_next.astype(np.float64)), dtype=DTYPE)
-        u = torch.as_tensor(batch.u.astype(np.float64))
-        r = torch.as_tensor(batch.r.astype(np.float64))
-        logp_old = torch.as_tensor(batch.logphi.astype(np.float64))
-        boot = torch.as_tensor((~batch.terminal).astype(np.float64)) * self.a.gamma
+        X, u, logp_old, *rest = self._samples(self.shuffle.take(n, len(self.db)))
         B = self.a.minibatch
         for s in range(0, n, B):
             sl = slice(s, s + B)
-            d, rho, coef = self._minibatch(X[sl], Xn[sl], u[sl], r[sl], logp_old[sl], boot[sl])
+            d, rho, coef = self._minibatch(X[sl], u[sl], logp_old[sl], *(t[sl] for t in rest))
         # Statistics from the last minibatch only: a per-minibatch reduction costs ~10 %.
         k = len(d)
         self.step_stats.add(n, float(d.abs().sum()) * n / k, float(rho.sum()) * n / k,
@@ -112,13 +111,28 @@ class IRAWC(Algorithm):
         self.total_updates += n
         return n
 
-    def _minibatch(self, X, Xn, u, r, logp_old, boot) -> None:
+    def _samples(self, idx: np.ndarray) -> tuple[torch.Tensor, ...]:
+        """The drawn events t_i as tensors, all at once: X, u, ln phi_t, then what ``_td`` takes
+        (sliced along the first axis into minibatches)."""
+        batch = self.db.gather(idx)
+        X = torch.as_tensor(self.plant.features(batch.x.astype(np.float64)), dtype=DTYPE)
+        Xn = torch.as_tensor(self.plant.features(batch.x_next.astype(np.float64)), dtype=DTYPE)
+        u = torch.as_tensor(batch.u.astype(np.float64))
+        r = torch.as_tensor(batch.r.astype(np.float64))
+        logp_old = torch.as_tensor(batch.logphi.astype(np.float64))
+        boot = torch.as_tensor((~batch.terminal).astype(np.float64)) * self.a.gamma
+        return X, u, logp_old, Xn, r, boot
+
+    def _td(self, V: torch.Tensor, rho: torch.Tensor, Xn, r, boot) -> torch.Tensor:
+        """Step 4(a) from V(x_{t_i}): d_i = r + gamma V(x') - V(x) (rho_i is not needed here)."""
+        return r + boot * self.critic(Xn)[:, 0] - V
+
+    def _minibatch(self, X, u, logp_old, *rest) -> tuple[torch.Tensor, ...]:
         a = self.a
         V, vcache = self.critic.forward(X)
-        v_next = self.critic(Xn)[:, 0]
-        d = r + boot * v_next - V[:, 0]  # step 4(a)
         theta, tcache = self.actor.forward(X)
         rho, coef = rho_and_grad_coef(self.dist.log_prob(u, theta), logp_old, a.rho_b)
+        d = self._td(V[:, 0], rho, *rest)  # step 4(a)
         # step 4(b): critic along d_i rho_i dV/dw_V
         self.critic.params.add_(self.critic.vjp(vcache, (d * rho)[:, None]), alpha=a.beta_critic)
         # step 4(c): G applied to d_i d rho/d theta (SPEC-NOTES 3), back-propagated
