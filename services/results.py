@@ -60,7 +60,8 @@ def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float) -> Pat
         C = np.stack([c[:n] for c in curves])
         x = np.arange(10, 10 + n)
         seeds = ", ".join(str(r["config"]["seed"]) for r in runs)
-        ax.plot(x, C.mean(0), lw=2, label=f"{name} (mean of seeds {seeds})")
+        what = f"mean of seeds {seeds}" if len(runs) > 1 else f"seed {seeds}"
+        ax.plot(x, C.mean(0), lw=2, label=f"{name} ({what})")
         ax.fill_between(x, C.min(0), C.max(0), alpha=0.2)
     ax.axhline(threshold, ls="--", color="k", lw=1, label=f"threshold {threshold}")
     ax.set(xlabel="trial", ylabel="average reinforcement (step-weighted, 10 trials)",
