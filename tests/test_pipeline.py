@@ -6,6 +6,7 @@ import json
 from collections import defaultdict
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 
 from core.runner import run_lockstep
@@ -108,3 +109,18 @@ def test_replay_summary_and_plot(lockstep_recording, tmp_path):
     assert len(rec.trials) == 6 and sum(rec.steps) == len(transitions(res.recording))
     png = replay.plot(rec, tmp_path / "curve.png")
     assert png.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "profile",
+    ["cartpole-rawc", "cartpole-rawc-lambda", "cartpole-sirawc", "cartpole-sirawc-lambda",
+     "cartpole-irawc-lambda", "cartpole-adhdp", "cartpole-olmhdp"],
+)
+def test_every_algorithm_runs_through_the_four_processes(profile, tmp_path):
+    """The plant and explorer do not change with the algorithm; the pipeline equals the core."""
+    cfg = launch_config(tmp_path, "alg", profile=profile, **{"stop.trials": 3, "seed": 5})
+    res = launch(cfg, quiet=True)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    got = as_tuples(transitions(res.recording))
+    assert len(got) > 0
+    assert got == as_tuples([_Msg(t) for t in run_lockstep(cfg, keep_transitions=True).transitions])
