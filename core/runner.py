@@ -57,7 +57,7 @@ def run_lockstep(
     cfg: RunConfig,
     *,
     keep_transitions: bool = False,
-    on_trial: Callable[[TrialRecord, Algorithm], None] | None = None,
+    on_trial: Callable[[TrialRecord, Algorithm], bool | None] | None = None,
     max_steps: int | None = None,
 ) -> RunResult:
     import torch
@@ -100,8 +100,8 @@ def run_lockstep(
                 break
         rec = TrialRecord(trial, n, total, res.terminated, x0)
         out.trials.append(rec)
-        if on_trial:
-            on_trial(rec, algo)
+        if on_trial and on_trial(rec, algo):  # the caller's own stop (e.g. a wall-time limit)
+            break
         if (max_steps and steps >= max_steps) or cfg.stop.reached(
             [t.total_reward for t in out.trials], [t.steps for t in out.trials]
         ):

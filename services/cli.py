@@ -51,7 +51,9 @@ def main(argv: list[str] | None = None) -> None:
 
     p = sub.add_parser("train", help="the same lockstep run in one process, no bus (fast)")
     _add_run_args(p)
-    p.add_argument("--seeds", type=int, nargs="+", help="several seeds, one after another")
+    p.add_argument("--seeds", type=int, nargs="+", help="several seeds")
+    p.add_argument("--profiles", nargs="+", help="several profiles (instead of --profile)")
+    p.add_argument("--jobs", type=int, default=1, help="runs at a time (one core each)")
     p.add_argument("--out", default="runs", help="directory for per-seed JSON curves and PNG")
 
     p = sub.add_parser("results", help="results tables and curves from `irl train` outputs")
@@ -85,11 +87,12 @@ def main(argv: list[str] | None = None) -> None:
             res = launch(cfg, quiet=a.quiet)
             sys.exit(130 if res.interrupted else 0)
         elif a.cmd == "train":
-            from services.train import train
+            from services.train import train_many
 
             o = _run_overrides(a)
-            for seed in a.seeds or [None]:
-                train(build_config(a.profile, {**o, "seed": seed or a.seed}), a.out)
+            cfgs = [build_config(prof, {**o, "seed": seed if seed is not None else a.seed})
+                    for prof in a.profiles or [a.profile] for seed in a.seeds or [None]]
+            train_many(cfgs, a.out, a.jobs)
         elif a.cmd == "results":
             from services.results import report
 

@@ -47,6 +47,32 @@ def run_row(run: dict, threshold: float, late=(200, 300)) -> dict:
     return out
 
 
+# Trials to an average reinforcement of 0.75 on the cart-pole, 7.2.3 (means of 10 runs).
+THESIS_CARTPOLE = {"rawc": 2000, "rawc_lambda": 1500, "sirawc": 750, "sirawc_lambda": 650,
+                   "irawc": 120, "irawc_lambda": 80}
+
+
+def summary_table(rows: list[dict]) -> list[str]:
+    """Per algorithm: median and range over seeds of trials-to-threshold, beside the thesis."""
+    by: dict[str, list[dict]] = defaultdict(list)
+    for r in rows:
+        by[r["name"]].append(r)
+    out = ["| algorithm | seeds | trials to 0.75: median [range] | reached | thesis | "
+           "avg. 201-300 (mean) | bound hits 201-300 (pooled) |", "|---|---|---|---|---|---|---|"]
+    for name, rs in sorted(by.items()):
+        hits = [r["to_threshold"] for r in rs if r["to_threshold"] is not None]
+        med = f"{int(np.median(hits))} [{min(hits)}-{max(hits)}]" if hits else "not reached"
+        late = [r["late_average"] for r in rs if "late_average" in r]
+        bound = [r["late_bound_fraction"] for r in rs if "late_bound_fraction" in r]
+        thesis = THESIS_CARTPOLE.get(rs[0]["algorithm"], "-")
+        out.append(
+            f"| {name} | {len(rs)} | {med} | {len(hits)}/{len(rs)} | {thesis} | "
+            f"{np.mean(late):.3f} | {np.mean(bound):.1%} |" if late else
+            f"| {name} | {len(rs)} | {med} | {len(hits)}/{len(rs)} | {thesis} | - | - |"
+        )
+    return out
+
+
 def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float) -> Path:
     import matplotlib
 
@@ -78,9 +104,12 @@ def report(paths: list[str], out: str | None, threshold: float = 0.75) -> str:
              "avg. last 100 | bound hits last 100 |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     groups: dict[str, list[dict]] = defaultdict(list)
+    rows = []
     for run in runs:
         row = run_row(run, threshold)
-        groups[row["algorithm"] + _variant(run)].append(run)
+        row["name"] = row["algorithm"] + _variant(run)
+        rows.append(row)
+        groups[row["name"]].append(run)
 
         def f(v, fmt):
             return "-" if v is None else format(v, fmt)
@@ -92,6 +121,7 @@ def report(paths: list[str], out: str | None, threshold: float = 0.75) -> str:
             f"{f(row.get('late_bound_fraction'), '.1%')} | {row['last100_average']:.3f} | "
             f"{row['last100_bound_fraction']:.1%} |"
         )
+    lines += ["", *summary_table(rows)]
     if out:
         png = plot_runs(groups, Path(out), threshold)
         lines.append(f"\n![learning curves]({png.name})")

@@ -15,7 +15,20 @@ from core.metrics import step_weighted_curve
 from core.runner import run_lockstep
 
 
-def train(cfg: RunConfig, out_dir: str | Path) -> Path:
+def train_many(cfgs: list[RunConfig], out_dir: str | Path, jobs: int = 1) -> list[Path]:
+    """Several (profile, seed) runs, ``jobs`` at a time in spawned processes (one core each)."""
+    if jobs <= 1 or len(cfgs) == 1:
+        return [train(c, out_dir) for c in cfgs]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as ex:
+        return list(ex.map(train, cfgs, [out_dir] * len(cfgs)))
+
+
+def train(cfg: RunConfig, out_dir: str | Path, duration_s: float | None = None) -> Path:
+    """One lockstep run; stops at cfg.stop (trials / average) or after ``duration_s`` of wall
+    time (default: cfg.stop.duration_s), always writing its JSON and PNG."""
     import torch
 
     torch.set_num_threads(1)
@@ -24,20 +37,27 @@ def train(cfg: RunConfig, out_dir: str | Path) -> Path:
     stem = out / f"{cfg.run_id}-seed{cfg.seed}"
     rows: list[list] = []
     t0 = time.monotonic()
+    limit = duration_s if duration_s is not None else cfg.stop.duration_s
+    last_save = t0
 
     def save() -> None:
         stem.with_suffix(".json").write_text(json.dumps(
             {"config": cfg.model_dump(mode="json"), "columns": ["steps", "total_reward",
              "terminal", "wall_s", "x0"], "trials": rows}))
 
-    def on_trial(rec, algo) -> None:
-        rows.append([rec.steps, rec.total_reward, rec.terminal, round(time.monotonic() - t0, 2),
+    def on_trial(rec, algo) -> bool:
+        nonlocal last_save
+        now = time.monotonic()
+        rows.append([rec.steps, rec.total_reward, rec.terminal, round(now - t0, 2),
                      list(rec.x0)])
         if len(rows) % 10 == 0:
             c = step_weighted_curve([r[1] for r in rows[-10:]], [r[0] for r in rows[-10:]])
-            print(f"seed {cfg.seed} trial {len(rows):>5}  avg10 {c[-1]:+.3f}  "
-                  f"updates {algo.total_updates}  {time.monotonic() - t0:7.1f}s", flush=True)
+            print(f"{cfg.algorithm.name} seed {cfg.seed} trial {len(rows):>5}  avg10 "
+                  f"{c[-1]:+.3f}  updates {algo.total_updates}  {now - t0:7.1f}s", flush=True)
+        if now - last_save > 10:  # a crash loses at most ~10 s of a long run
             save()
+            last_save = now
+        return limit is not None and now - t0 >= limit
 
     run_lockstep(cfg, on_trial=on_trial)
     save()
