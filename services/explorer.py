@@ -16,12 +16,14 @@ from core.runner import build_plant
 from core.seeding import derive_seeds
 from messages import PlantState, PolicyWeights
 from services.bus import Bus
-from services.runtime import StopFlag, setup_logging
+from services.runtime import StopFlag, raise_priority, setup_logging
 
 
 def run(cfg: RunConfig) -> None:
     log = setup_logging("explorer")
     stop = StopFlag()
+    if cfg.clock == "realtime":
+        raise_priority(log)
     import torch
 
     torch.set_num_threads(1)  # as the learner and core.runner: identical arithmetic

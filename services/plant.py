@@ -20,12 +20,14 @@ from core.runner import build_plant
 from core.seeding import derive_seeds
 from messages import Action
 from services.bus import Bus
-from services.runtime import StopFlag, setup_logging
+from services.runtime import StopFlag, raise_priority, setup_logging
 
 
 def run(cfg: RunConfig) -> None:
     log = setup_logging("plant")
     stop = StopFlag()
+    if cfg.clock == "realtime":
+        raise_priority(log)
     bus = Bus(cfg, "plant")
     actions = bus.subscribe("explorer/action")
     bus.declare_alive()

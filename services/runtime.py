@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import sys
 from pathlib import Path
@@ -21,6 +22,15 @@ class StopFlag:
 
     def __call__(self) -> bool:
         return self.set
+
+
+def raise_priority(log: logging.Logger, increment: int = -10) -> None:
+    """Realtime control processes ask for a higher CPU priority; without the right to (not
+    root, no CAP_SYS_NICE) they say so and run at the normal one."""
+    try:
+        os.nice(increment)
+    except PermissionError:
+        log.warning("could not raise CPU priority (nice %d): running at the default", increment)
 
 
 def setup_logging(process: str) -> logging.Logger:
