@@ -71,6 +71,9 @@ def _loop(cfg: RunConfig, bus: Bus, states, weights, stop: StopFlag, log) -> Non
         s = states.get(PlantState, cfg.run_id, timeout=0.2)
         if s is None:
             continue
+        if len(s.x) != plant.state_dim:
+            states._reject("state of wrong shape")
+            continue
         tr = None
         if prev is not None:
             ps, dec, ver = prev
@@ -79,18 +82,20 @@ def _loop(cfg: RunConfig, bus: Bus, states, weights, stop: StopFlag, log) -> Non
                           x_next=s.x, logphi=dec.logphi, terminal=s.terminal,
                           truncated=s.truncated, weights_version=ver)
         prev = None
-        if tr is not None and lockstep:
+        # Lockstep: the five goes first (the learner works on it while we wait for it).
+        # Realtime: the action goes first, the five after it, unless no action is due.
+        if tr is not None and (lockstep or s.terminal or s.truncated):
             bus.publish("explorer/transition", s.plant_time, **tr)
             sent += 1
+            tr = None
         if s.terminal or s.truncated:
-            if tr is not None and not lockstep:
-                bus.publish("explorer/transition", s.plant_time, **tr)
             continue
         take_weights(sent if lockstep else None)
         dec = policy.act(np.asarray(s.x), rng)
         bus.publish("explorer/action", s.plant_time, step=s.step, u=dec.u.tolist(),
                     theta=dec.theta.tolist(), logphi=dec.logphi, weights_version=version)
         prev = (s, dec, version)
-        if tr is not None and not lockstep:  # realtime: the action first, then the five
+        if tr is not None:
             bus.publish("explorer/transition", s.plant_time, **tr)
+            sent += 1
     log.info("stopped; rejected inputs: %s", dict(states.rejected + weights.rejected) or "none")

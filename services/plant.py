@@ -91,9 +91,12 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
             u = np.array([force])  # hold the previous force
         else:
             u = np.asarray(act.u, dtype=float)
-            if u.shape != (plant.action_dim,):
-                log.warning("action of wrong shape %s: holding previous force", u.shape)
+            if u.shape != (plant.action_dim,) or np.any(np.abs(u) > plant.action_limit):
+                # Out of shape or of any plausible range (the reward's |u - F| term would
+                # carry it into the learner): rejected, counted, and handled as a missed action.
+                actions._reject("action of wrong shape or out of range")
                 missed, u = True, np.array([force])
+                misses += 1
         res = plant.step(u)
         force = res.info["force"]
         x = res.obs

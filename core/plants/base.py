@@ -30,6 +30,7 @@ class Plant(ABC):
     action_dim: int
     feature_dim: int
     dt: float
+    action_limit: float = float("inf")  # |u| beyond this is a malformed action, not a control
 
     def __init__(self) -> None:
         self.np_random = np.random.default_rng()

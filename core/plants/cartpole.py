@@ -114,6 +114,8 @@ class CartPoleSwingUp(Plant):
     state_dim = 4
     action_dim = 1
     feature_dim = 5
+    # u ~ N(theta, 4) with theta kept near [-10, 10] by G never comes near this.
+    action_limit = 1000.0
 
     # Assumed standard deviations of the approximators' inputs (7.2.1).
     FEATURE_SCALE = np.array([2.0, 3.0, 0.8, 0.8, 4.0])
