@@ -18,13 +18,13 @@ from abc import abstractmethod
 import numpy as np
 import torch
 
-from core.algorithms.base import Algorithm, Transition
+from core.algorithms.base import OneStepAlgorithm, Transition
 from core.approximators import DTYPE
 from core.config import RunConfig
 from core.plants import Plant
 
 
-class OneStepACD(Algorithm):
+class OneStepACD(OneStepAlgorithm):
     """observe -> one owed update; update -> the table's steps on the last transition."""
 
     def __init__(self, cfg: RunConfig, plant: Plant, seed: int) -> None:
@@ -34,24 +34,12 @@ class OneStepACD(Algorithm):
                 f"distribution.kind must be 'normal', not {cfg.distribution.kind!r}"
             )
         super().__init__(cfg, plant, seed)
-        self._last: Transition | None = None
 
-    def observe(self, tr: Transition) -> int:
-        self.n_observed += 1
-        self.begin_step()
-        self._last = tr
-        return 1
-
-    def update(self, n: int) -> int:
-        if n <= 0 or self._last is None:
-            return 0
-        tr, self._last = self._last, None
+    def learn(self, tr: Transition) -> None:
         f = self.plant.features(np.stack([tr.x, tr.x_next]).astype(np.float64))
         X = torch.as_tensor(f, dtype=DTYPE)
         u = torch.as_tensor(np.asarray(tr.u, dtype=np.float64).reshape(1, -1))
         self.step(X[:1], u, tr.r, X[1:], tr.terminal)
-        self.total_updates += 1
-        return 1
 
     @abstractmethod
     def step(self, X: torch.Tensor, u: torch.Tensor, r: float, Xn: torch.Tensor,

@@ -71,3 +71,30 @@ class Algorithm(ABC):
 
     def begin_step(self) -> None:
         self.step_stats = StepStats()
+
+
+class OneStepAlgorithm(Algorithm):
+    """Short-term memory (RAWC and the Adaptive Critic Designs): one update per control step,
+    on that step's transition alone."""
+
+    def __init__(self, cfg: RunConfig, plant: Plant, seed: int) -> None:
+        super().__init__(cfg, plant, seed)
+        self._last: Transition | None = None
+
+    def observe(self, tr: Transition) -> int:
+        self.n_observed += 1
+        self.begin_step()
+        self._last = tr
+        return 1
+
+    def update(self, n: int) -> int:
+        if n <= 0 or self._last is None:
+            return 0
+        tr, self._last = self._last, None
+        self.learn(tr)
+        self.total_updates += 1
+        return 1
+
+    @abstractmethod
+    def learn(self, tr: Transition) -> None:
+        """The algorithm's update from one transition."""

@@ -5,23 +5,14 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from core.algorithms.base import Algorithm, Transition
+from core.algorithms.base import OneStepAlgorithm, Transition
 from core.approximators import DTYPE
 
 
-class RAWC(Algorithm):
+class RAWC(OneStepAlgorithm):
     name = "rawc"
 
-    def observe(self, tr: Transition) -> int:
-        self.n_observed += 1
-        self.begin_step()
-        self._last = tr
-        return 1
-
-    def update(self, n: int) -> int:
-        if n <= 0 or self._last is None:
-            return 0
-        tr, self._last = self._last, None
+    def learn(self, tr: Transition) -> None:
         f = self.plant.features(np.stack([tr.x, tr.x_next]).astype(np.float64))
         X = torch.as_tensor(f, dtype=DTYPE)
         V, cache = self.critic.forward(X[:1])
@@ -38,8 +29,4 @@ class RAWC(Algorithm):
         self.critic.params += self.a.beta_critic * self.critic.vjp(
             cache, torch.full((1, 1), d, dtype=DTYPE)
         )
-        self.total_updates += 1
         self.step_stats.add(1, abs(d), 1.0, 0)
-        return 1
-
-    _last: Transition | None = None

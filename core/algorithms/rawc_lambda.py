@@ -41,10 +41,7 @@ class RAWCLambda(RAWC):
         p = self._prev
         return p is not None and p.trial == tr.trial and np.array_equal(p.x_next, tr.x)
 
-    def update(self, n: int) -> int:
-        if n <= 0 or self._last is None:
-            return 0
-        tr, self._last = self._last, None
+    def learn(self, tr: Transition) -> None:
         if not self._continues(tr):  # a trial's start: the traces begin again at 0
             self.m_theta.zero_()
             self.m_V.zero_()
@@ -73,6 +70,4 @@ class RAWCLambda(RAWC):
         step.add_(self.m_V, alpha=d * decay)
         self.m_V.mul_(decay).add_(self.critic.vjp(vcache, torch.ones((1, 1), dtype=DTYPE)))
         self.critic.params += a.beta_critic * step
-        self.total_updates += 1
         self.step_stats.add(1, abs(d), 1.0, 0)
-        return 1
