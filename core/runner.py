@@ -48,11 +48,6 @@ def build_plant(cfg: RunConfig) -> Plant:
     return plant
 
 
-def drain(algo: Algorithm, owed: int) -> None:
-    """Lockstep: finish the step's whole intensity in one call (deterministic minibatches)."""
-    algo.update(owed)
-
-
 def run_lockstep(
     cfg: RunConfig,
     *,
@@ -88,7 +83,7 @@ def run_lockstep(
             )
             res = plant.step(dec.u)
             tr = Transition(x, dec.u, res.reward, res.obs, dec.logphi, res.terminated, trial)
-            drain(algo, algo.observe(tr))
+            algo.update(algo.observe(tr))  # the step's whole intensity, in one call
             if keep_transitions:
                 out.transitions.append(tr)
             total += res.reward

@@ -79,16 +79,16 @@ class Inbox:
 
     def decode(self, payload: bytes, model: type[M], run_id: str) -> M | None:
         if len(payload) > MAX_PAYLOAD:
-            return self._reject("oversized")
+            return self.reject("oversized")
         try:
             msg = model.model_validate_json(payload)
         except ValidationError as e:
-            return self._reject(f"invalid {model.__name__}: {e.errors()[0]['type']}")
+            return self.reject(f"invalid {model.__name__}: {e.errors()[0]['type']}")
         if getattr(msg, "run_id", run_id) != run_id:
-            return self._reject("wrong run id")
+            return self.reject("wrong run id")
         return msg
 
-    def _reject(self, kind: str) -> None:
+    def reject(self, kind: str) -> None:
         if self.rejected[kind] == 0:
             log.warning("rejected a message: %s (further ones counted, not logged)", kind)
         self.rejected[kind] += 1

@@ -110,10 +110,7 @@ def main(argv: list[str] | None = None) -> None:
             from services.runtime import load_run_config
 
             importlib.import_module(f"services.{a.name}").run(load_run_config(a.config))
-    except ConfigError as e:
-        print(f"irl: error: {e}", file=sys.stderr)
-        sys.exit(2)
-    except FileNotFoundError as e:
+    except (ConfigError, FileNotFoundError) as e:
         print(f"irl: error: {e}", file=sys.stderr)
         sys.exit(2)
     except RuntimeError as e:  # a service failed to start or died; the launcher stopped the rest

@@ -60,19 +60,19 @@ def _loop(cfg: RunConfig, bus: Bus, states, weights, stop: StopFlag, log) -> Non
             try:
                 policy.actor.set_flat(msg.weights)
             except ValueError as e:
-                weights._reject(f"weights: {e}")
+                weights.reject(f"weights: {e}")
                 continue
             version = msg.version
 
     take_weights(0)  # the learner's initial weights
     sent = 0
     prev: tuple[PlantState, Decision, int] | None = None
-    while not stop():
+    while not stop() or not states.q.empty():  # on stop, hand over the states still queued
         s = states.get(PlantState, cfg.run_id, timeout=0.2)
         if s is None:
             continue
-        if len(s.x) != plant.state_dim:
-            states._reject("state of wrong shape")
+        if len(s.x) != plant.state_dim or (s.trial_step > 0 and s.reward is None):
+            states.reject("state of wrong shape or without its reward")
             continue
         tr = None
         if prev is not None:

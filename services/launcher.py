@@ -9,6 +9,7 @@ and closes the MCAP file). No process outlives the launcher.
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 import time
@@ -82,6 +83,20 @@ class Progress:
               file=self.out, flush=True)
 
 
+def _interrupt(_sig, _frame) -> None:
+    raise KeyboardInterrupt
+
+
+def _wait_quiet(progress: Progress, trials, stats, run_id: str, quiet_s=0.5, max_s=10.0):
+    """After the plant's exit: let the last transitions be learned and published."""
+    t_end = time.monotonic() + max_s
+    last = time.monotonic()
+    while time.monotonic() < min(t_end, last + quiet_s):
+        if stats.q.qsize() or trials.q.qsize():
+            last = time.monotonic()
+        _pump(progress, trials, stats, run_id, timeout=0.05)
+
+
 def launch(cfg: RunConfig, *, quiet: bool = False, plot: bool = True) -> LaunchResult:
     rec_dir = Path(cfg.recordings_dir)
     rec_dir.mkdir(parents=True, exist_ok=True)
@@ -91,6 +106,8 @@ def launch(cfg: RunConfig, *, quiet: bool = False, plot: bool = True) -> LaunchR
     procs: dict[str, subprocess.Popen] = {}
     progress = Progress(cfg, quiet=quiet)
     interrupted = False
+    for sig in (signal.SIGTERM, signal.SIGHUP):  # stop the run as Ctrl-C does
+        signal.signal(sig, _interrupt)
     bus = Bus(cfg, "launcher")
     trials = bus.subscribe("plant/trial")
     stats = bus.subscribe("learner/stats")
@@ -119,20 +136,28 @@ def launch(cfg: RunConfig, *, quiet: bool = False, plot: bool = True) -> LaunchR
         if not quiet:
             print("\ninterrupted: stopping the run", flush=True)
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut this short
         codes = {}
         for name in reversed(ORDER):  # plant first, recorder last
             if name in procs:
                 codes[name] = _stop(procs[name], timeout=15 if name == "recorder" else 10)
                 if name == "plant":
-                    time.sleep(0.2)  # let the last transitions reach the learner
+                    _wait_quiet(progress, trials, stats, cfg.run_id)
         _pump(progress, trials, stats, cfg.run_id, timeout=0)
         bus.close()
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    failed = {n: c for n, c in codes.items() if c not in (0, None)}
     path = recording_path(cfg)
     png = None
     if plot and path.exists():
         from services import replay
 
-        png = replay.plot(replay.load(path))
+        try:
+            png = replay.plot(replay.load(path))
+        except Exception as e:  # an unfinished file: the run's result still stands
+            print(f"could not plot {path}: {e}", file=sys.stderr)
+    if failed and not interrupted:
+        raise RuntimeError(f"processes failed: {failed}; see {log_path}")
     if not quiet:
         print(f"recording {path}" + (f"\nlearning curve {png}" if png else ""), flush=True)
     return LaunchResult(path, png, len(progress.rewards), codes, interrupted)

@@ -93,7 +93,7 @@ def _loop(cfg: RunConfig, bus: Bus, inbox, stop: StopFlag, log) -> None:
             continue
         tr = _to_transition(msg, algo)
         if tr is None:
-            inbox._reject("transition of wrong shape")
+            inbox.reject("transition of wrong shape")
             continue
         if pending:  # realtime: a new five interrupts the last step's work
             publish()

@@ -33,7 +33,9 @@ def run(cfg: RunConfig) -> None:
     bus.declare_alive()
     try:
         if not bus.wait_alive(["recorder", "explorer", "learner"], timeout=60, stop=stop):
-            log.error("peers did not come up")
+            if not stop():
+                log.error("peers did not come up within 60 s")
+                raise SystemExit(1)
             return
         _loop(cfg, bus, actions, stop, log)
     finally:
@@ -94,7 +96,7 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
             if u.shape != (plant.action_dim,) or np.any(np.abs(u) > plant.action_limit):
                 # Out of shape or of any plausible range (the reward's |u - F| term would
                 # carry it into the learner): rejected, counted, and handled as a missed action.
-                actions._reject("action of wrong shape or out of range")
+                actions.reject("action of wrong shape or out of range")
                 missed, u = True, np.array([force])
                 misses += 1
         res = plant.step(u)
@@ -117,6 +119,7 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
         rewards.append(total)
         lengths.append(trial_step)
         if cfg.stop.reached(rewards, lengths):
+            trial_step = -1  # no trial open
             break
         x, _ = plant.reset()
         step += 1  # the reset takes a control period of its own
@@ -125,8 +128,7 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
         if realtime:
             sleep_until(deadline(step))
         publish_state(trial_step=0)
-    else:
-        if trial_step > 0:  # interrupted mid-trial: close it in the record
-            bus.publish("plant/trial", step * dt, kind="end", trial=trial, steps=trial_step,
-                        total_reward=total, reason="stopped", deadline_misses=misses)
+    if trial_step >= 0:  # interrupted with a trial open (maybe at its first state): close it
+        bus.publish("plant/trial", step * dt, kind="end", trial=trial, steps=trial_step,
+                    total_reward=total, reason="stopped", deadline_misses=misses)
     log.info("stopped after %d trials, %d steps, %d deadline misses", trial, step, misses)

@@ -107,7 +107,7 @@ def run(cfg: RunConfig) -> None:
             quiet_since = None
             k, payload = item
             if topic_of(k) is None or k not in rec.channels:
-                inbox._reject(f"unknown topic {k}")
+                inbox.reject(f"unknown topic {k}")
                 continue
             try:
                 publish_ns = int(json.loads(payload)["wall_time"] * 1e9)

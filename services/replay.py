@@ -7,7 +7,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.reader import make_reader
+from mcap.exceptions import EndOfFile, McapError
+from mcap.reader import NonSeekingReader, make_reader
 
 from core.metrics import step_weighted_curve, trials_to_threshold
 from messages import TrialEvent, topic_of
@@ -33,10 +34,23 @@ class Recording:
         return [t.steps for t in self.trials]
 
 
+def _raw_messages(f):
+    """(schema, channel, message) in file order; an unfinished file (a crashed recorder: no
+    summary or footer) is read record by record as far as it is intact."""
+    try:
+        yield from make_reader(f).iter_messages()
+    except McapError:
+        f.seek(0)
+        try:
+            yield from NonSeekingReader(f).iter_messages(log_time_order=False)
+        except (McapError, EndOfFile):
+            return
+
+
 def iter_messages(path: Path, topics: set[str] | None = None):
     """(topic, model instance) for every message, decoded with the shared models."""
     with open(path, "rb") as f:
-        for _schema, channel, message in make_reader(f).iter_messages():
+        for _schema, channel, message in _raw_messages(f):
             t = topic_of(channel.topic)
             if t is None or (topics is not None and t.suffix not in topics):
                 continue
@@ -48,11 +62,14 @@ def load(path: str | Path) -> Recording:
     rec = Recording(path)
     with open(path, "rb") as f:
         reader = make_reader(f)
-        for meta in reader.iter_metadata():
-            if meta.name == "run":
-                rec.config = json.loads(meta.metadata["config"])
-                rec.seeds = json.loads(meta.metadata["seeds"])
-        summary = reader.get_summary()
+        try:
+            for meta in reader.iter_metadata():
+                if meta.name == "run":
+                    rec.config = json.loads(meta.metadata["config"])
+                    rec.seeds = json.loads(meta.metadata["seeds"])
+            summary = reader.get_summary()
+        except McapError:  # unfinished: counts and config come from the messages below
+            summary = None
         if summary is not None:
             schemas = summary.schemas
             for ch in summary.channels.values():
@@ -60,8 +77,13 @@ def load(path: str | Path) -> Recording:
             if summary.statistics:
                 for ch_id, n in summary.statistics.channel_message_counts.items():
                     rec.counts[summary.channels[ch_id].topic] = n
-    for _suffix, msg in iter_messages(path, {"plant/trial"}):
-        if msg.kind == "end":
+    for suffix, msg in iter_messages(path, None if summary is None else {"plant/trial"}):
+        if summary is None:
+            rec.counts[f"irl/{msg.run_id}/{suffix}"] += 1
+            rec.channels.setdefault(f"irl/{msg.run_id}/{suffix}", "")
+            if suffix == "recorder/meta":
+                rec.config, rec.seeds = msg.config, msg.seeds
+        if suffix == "plant/trial" and msg.kind == "end":
             rec.trials.append(msg)
     return rec
 

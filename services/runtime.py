@@ -12,8 +12,12 @@ from core.config import RunConfig
 
 
 class StopFlag:
+    """Set by SIGINT/SIGTERM, or when the process that started us is gone (so a service never
+    outlives a launcher that was killed outright)."""
+
     def __init__(self) -> None:
         self.set = False
+        self._parent = os.getppid()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
 
@@ -21,6 +25,8 @@ class StopFlag:
         self.set = True
 
     def __call__(self) -> bool:
+        if not self.set and os.getppid() != self._parent:
+            self.set = True
         return self.set
 
 

@@ -124,3 +124,17 @@ def test_every_algorithm_runs_through_the_four_processes(profile, tmp_path):
     got = as_tuples(transitions(res.recording))
     assert len(got) > 0
     assert got == as_tuples([_Msg(t) for t in run_lockstep(cfg, keep_transitions=True).transitions])
+
+
+def test_an_unfinished_recording_still_reads(lockstep_recording, tmp_path):
+    """A recorder killed mid-run leaves no summary or footer: what reached the disk reads."""
+    from services import replay
+
+    _cfg, res = lockstep_recording
+    data = res.recording.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    rec = replay.load(cut)
+    full = replay.load(res.recording)
+    assert 0 < sum(rec.counts.values()) < sum(full.counts.values())
+    assert rec.config["seed"] == 7 and rec.trials == full.trials[: len(rec.trials)]
