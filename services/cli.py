@@ -59,6 +59,7 @@ def main(argv: list[str] | None = None) -> None:
     p = sub.add_parser("results", help="results tables and curves from `irl train` outputs")
     p.add_argument("runs", nargs="+", help="JSON files written by irl train")
     p.add_argument("--plot", help="PNG of the mean learning curves per algorithm")
+    p.add_argument("--first", type=int, help="use only each run's first N trials")
 
     p = sub.add_parser("replay", help="read a recording")
     rs = p.add_subparsers(dest="replay_cmd", required=True)
@@ -96,7 +97,7 @@ def main(argv: list[str] | None = None) -> None:
         elif a.cmd == "results":
             from services.results import report
 
-            print(report(a.runs, a.plot))
+            print(report(a.runs, a.plot, first=a.first))
         elif a.cmd == "replay":
             from services import replay
 

@@ -97,8 +97,16 @@ def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float) -> Pat
     return save_figure(fig, ax, out)
 
 
-def report(paths: list[str], out: str | None, threshold: float = 0.75) -> str:
+def report(paths: list[str], out: str | None, threshold: float = 0.75,
+           first: int | None = None) -> str:
+    """Tables (per run, per algorithm) and, with ``out``, the curves; ``first`` keeps only each
+    run's first trials (to compare runs of different lengths)."""
     runs = [load_run(Path(p)) for p in paths]
+    if first is not None:
+        for run in runs:
+            for k in ("steps", "total_reward", "terminal", "wall_s", "x0"):
+                if k in run:
+                    run[k] = run[k][:first]
     lines = ["| algorithm | seed | trials run | trials to 0.75 | plant time to 0.75 | "
              "avg. trials 201-300 | worst 10-trial window 201-300 | bound hits 201-300 | "
              "avg. last 100 | bound hits last 100 |",
