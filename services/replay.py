@@ -7,7 +7,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.exceptions import EndOfFile, McapError
+from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 
 from core.metrics import step_weighted_curve, trials_to_threshold
@@ -43,7 +43,7 @@ def _raw_messages(f):
         f.seek(0)
         try:
             yield from NonSeekingReader(f).iter_messages(log_time_order=False)
-        except (McapError, EndOfFile):
+        except Exception:  # any damage in the tail (short read, bad chunk) ends the read
             return
 
 
