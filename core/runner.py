@@ -40,12 +40,7 @@ class RunResult:
 
 
 def build_plant(cfg: RunConfig) -> Plant:
-    plant = make_plant(cfg.plant.name)
-    if hasattr(plant, "p"):  # cart-pole integration sub-steps
-        from dataclasses import replace
-
-        plant.p = replace(plant.p, substeps=cfg.plant.substeps)
-    return plant
+    return make_plant(cfg.plant.name, substeps=cfg.plant.substeps)
 
 
 def run_lockstep(

@@ -120,16 +120,21 @@ def summary_text(rec: Recording) -> str:
 
 
 def plot(rec: Recording, out: str | Path | None = None, window: int = 10) -> Path:
-    """Learning curve: step-weighted average reinforcement over `window` trials vs trial."""
+    """The recording's learning curve (PNG beside it unless ``out`` is given)."""
+    out = Path(out) if out else rec.path.with_suffix(".png")
+    return plot_curve(rec.rewards, rec.steps, rec.config, out, window)
+
+
+def plot_curve(rewards, steps, config: dict, out: Path, window: int = 10) -> Path:
+    """Step-weighted average reinforcement over `window` trials vs trial, per-trial means."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    out = Path(out) if out else rec.path.with_suffix(".png")
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
-    r, s = np.asarray(rec.rewards), np.asarray(rec.steps)
+    r, s = np.asarray(rewards), np.asarray(steps)
     if len(r):
         trial = np.arange(1, len(r) + 1)
         ax.plot(trial, r / np.maximum(s, 1), ".", ms=3, alpha=0.35, color="grey",
@@ -137,13 +142,13 @@ def plot(rec: Recording, out: str | Path | None = None, window: int = 10) -> Pat
         curve = step_weighted_curve(r, s, window)
         if len(curve):
             ax.plot(trial[window - 1:], curve, lw=2, label=f"step-weighted, {window} trials")
-    plant = rec.config.get("plant", {}).get("name", "")
+    plant = config.get("plant", {}).get("name", "")
     if plant in THRESHOLDS:
         thr = THRESHOLDS[plant]
         ax.axhline(thr, ls="--", color="k", lw=1, label=f"threshold {thr}")
-    a = rec.config.get("algorithm", {}).get("name", "?")
+    a = config.get("algorithm", {}).get("name", "?")
     ax.set(xlabel="trial", ylabel="average reinforcement",
-           title=f"{plant} / {a} / seed {rec.config.get('seed')} ({rec.config.get('clock')})",
+           title=f"{plant} / {a} / seed {config.get('seed')} ({config.get('clock')})",
            ylim=(-1.5, 1.1))
     return save_figure(fig, ax, out)
 

@@ -66,10 +66,7 @@ def train(cfg: RunConfig, out_dir: str | Path, duration_s: float | None = None) 
 
 
 def _plot(stem: Path, cfg: RunConfig, rows: list[list]) -> None:
-    from messages import TrialEvent
-    from services.replay import Recording, plot
+    from services.replay import plot_curve
 
-    rec = Recording(stem.with_suffix(".json"), config=cfg.model_dump(mode="json"))
-    rec.trials = [TrialEvent(run_id=cfg.run_id, seq=i, plant_time=0, wall_time=0, kind="end",
-                             trial=i, steps=r[0], total_reward=r[1]) for i, r in enumerate(rows)]
-    plot(rec, stem.with_suffix(".png"))
+    plot_curve([r[1] for r in rows], [r[0] for r in rows], cfg.model_dump(mode="json"),
+               stem.with_suffix(".png"))
