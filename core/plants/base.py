@@ -43,6 +43,11 @@ class Plant(ABC):
     def step(self, action: np.ndarray) -> StepResult:
         """Apply ``action`` for one control period."""
 
+    def safe_action(self) -> np.ndarray:
+        """The action a plant applies when control fails (explorer silent or its output
+        invalid): documented per plant. The default is zero in every coordinate."""
+        return np.zeros(self.action_dim)
+
     @abstractmethod
     def features(self, states: np.ndarray) -> np.ndarray:
         """Normalised approximator inputs for a batch of raw states, shape (..., feature_dim)."""
