@@ -13,9 +13,10 @@ from messages.models import (
     TransitionMsg,
     TrialEvent,
 )
-from messages.topics import TOPICS, Topic, alive_key, key, topic_of
+from messages.topics import SCHEMA_VERSION, TOPICS, Topic, alive_key, key, topic_of
 
 __all__ = [
+    "SCHEMA_VERSION",
     "TOPICS",
     "Action",
     "Header",

@@ -20,6 +20,8 @@ from messages.models import (
 )
 
 ROOT = "irl"
+# Bumped when any message model changes incompatibly; a subscriber rejects other versions.
+SCHEMA_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,16 @@ class Topic:
     @property
     def suffix(self) -> str:
         return f"{self.process}/{self.name}"
+
+    @property
+    def schema(self) -> str:
+        """The schema id sent as the Zenoh encoding's schema: ``irl.<Model>/<version>``."""
+        return f"irl.{self.model.__name__}/{SCHEMA_VERSION}"
+
+    @property
+    def encoding(self) -> str:
+        """The Zenoh encoding of every sample on this topic."""
+        return f"application/json;{self.schema}"
 
 
 TOPICS: dict[str, Topic] = {

@@ -19,7 +19,7 @@ import zenoh
 from pydantic import BaseModel, ValidationError
 
 from core.config import RunConfig
-from messages import TOPICS, alive_key, key
+from messages import TOPICS, alive_key, key, topic_of
 
 log = logging.getLogger(__name__)
 M = TypeVar("M", bound=BaseModel)
@@ -27,6 +27,7 @@ M = TypeVar("M", bound=BaseModel)
 # Port offsets of the embedded peer mesh: one listening endpoint per process.
 PROCESSES = ("recorder", "learner", "explorer", "plant", "launcher")
 MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are rejected unread
+REJECT_LOG_PERIOD_S = 10.0  # a rejection kind is logged at first, then at most this often
 
 
 def zenoh_config(cfg: RunConfig, process: str) -> zenoh.Config:
@@ -50,20 +51,35 @@ def zenoh_config(cfg: RunConfig, process: str) -> zenoh.Config:
 
 
 class Inbox:
-    """A subscriber's queue of (key, bytes), decoded on the consumer's side."""
+    """A subscriber's queue of (key, bytes, encoding), checked and decoded on the consumer's
+    side: the callback only enqueues."""
 
     def __init__(self) -> None:
-        self.q: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self.q: queue.SimpleQueue[tuple[str, bytes, str]] = queue.SimpleQueue()
         self.rejected: Counter[str] = Counter()
+        self._logged_at: dict[str, tuple[float, int]] = {}  # kind -> (time, count) last logged
 
     def callback(self, sample: zenoh.Sample) -> None:
-        self.q.put((str(sample.key_expr), sample.payload.to_bytes()))
+        self.q.put((str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding)))
 
     def get_raw(self, timeout: float | None) -> tuple[str, bytes] | None:
-        try:
-            return self.q.get(timeout=timeout) if timeout != 0 else self.q.get_nowait()
-        except queue.Empty:
-            return None
+        """Next (key, payload) of a known topic in its current schema version; samples of an
+        unknown topic, or of another schema or version, are counted and skipped."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            try:
+                item = self.q.get(timeout=left) if left != 0 else self.q.get_nowait()
+            except queue.Empty:
+                return None
+            k, payload, encoding = item
+            topic = topic_of(k)
+            if topic is None:
+                self.reject(f"unknown topic {k}")
+            elif encoding != topic.encoding:
+                self.reject(f"unknown schema or version {encoding!r} on {topic.suffix}")
+            else:
+                return k, payload
 
     def get(self, model: type[M], run_id: str, timeout: float | None) -> M | None:
         """Next valid message, or None on time-out. Invalid ones are counted and skipped."""
@@ -89,9 +105,17 @@ class Inbox:
         return msg
 
     def reject(self, kind: str) -> None:
-        if self.rejected[kind] == 0:
-            log.warning("rejected a message: %s (further ones counted, not logged)", kind)
+        """Count a rejected message; log its kind at first, then at most every
+        REJECT_LOG_PERIOD_S with the count since (a flood never floods the log)."""
         self.rejected[kind] += 1
+        now, n = time.monotonic(), self.rejected[kind]
+        last = self._logged_at.get(kind)
+        if last is None:
+            log.warning("rejected a message: %s", kind)
+            self._logged_at[kind] = (now, n)
+        elif now - last[0] >= REJECT_LOG_PERIOD_S:
+            log.warning("rejected %d more messages: %s (%d in all)", n - last[1], kind, n)
+            self._logged_at[kind] = (now, n)
         return None
 
 
@@ -125,6 +149,7 @@ class Bus:
                 congestion_control=zenoh.CongestionControl.BLOCK,
                 priority=zenoh.Priority.REAL_TIME if realtime else zenoh.Priority.DATA,
                 express=realtime,
+                encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(TOPICS[suffix].schema),
             )
             self._pubs[suffix] = pub
         pub.put(payload)

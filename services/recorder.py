@@ -16,7 +16,7 @@ from mcap.writer import CompressionType, Writer
 
 from core.config import RunConfig
 from core.seeding import derive_seeds
-from messages import TOPICS, key, topic_of
+from messages import TOPICS, key
 from services.bus import Bus
 from services.runtime import StopFlag, setup_logging
 
@@ -106,7 +106,7 @@ def run(cfg: RunConfig) -> None:
                 continue
             quiet_since = None
             k, payload = item
-            if topic_of(k) is None or k not in rec.channels:
+            if k not in rec.channels:  # a topic of ours, but not of this run's key layout
                 inbox.reject(f"unknown topic {k}")
                 continue
             try:

@@ -84,3 +84,38 @@ def test_wrong_run_and_oversized_are_rejected_by_kind():
     assert inbox.decode(valid("plant/state"), model, "another-run") is None
     assert inbox.decode(b" " * (MAX_PAYLOAD + 1), model, RUN) is None
     assert inbox.rejected == {"wrong run id": 1, "oversized": 1}
+
+
+def enqueue(inbox: Inbox, suffix: str, encoding: str, run: str = RUN) -> None:
+    inbox.q.put((f"irl/{run}/{suffix}", valid(suffix), encoding))
+
+
+def test_unknown_schema_version_and_topic_are_rejected_before_decoding():
+    inbox = Inbox()
+    state = TOPICS["plant/state"]
+    enqueue(inbox, "plant/state", state.encoding.replace("/1", "/2"))  # a newer schema version
+    enqueue(inbox, "plant/state", "application/json;irl.Action/1")  # another model's schema
+    enqueue(inbox, "plant/state", "zenoh/bytes")  # no schema at all
+    inbox.q.put(("irl/fuzz/plant/unknown", b"{}", "application/json"))
+    enqueue(inbox, "plant/state", state.encoding)  # the one valid sample
+    assert inbox.get(state.model, RUN, timeout=0) is not None
+    assert inbox.get(state.model, RUN, timeout=0) is None
+    assert sum(inbox.rejected.values()) == 4
+    assert any("irl.PlantState/2" in k for k in inbox.rejected)
+
+
+def test_rejections_are_logged_once_then_rate_limited(caplog, monkeypatch):
+    import services.bus as bus
+
+    clock = [1000.0]
+    monkeypatch.setattr(bus.time, "monotonic", lambda: clock[0])
+    inbox = Inbox()
+    with caplog.at_level("WARNING", logger="services.bus"):
+        for _ in range(500):  # a flood within one period: one line
+            inbox.reject("oversized")
+        clock[0] += bus.REJECT_LOG_PERIOD_S
+        inbox.reject("oversized")  # the next period: one summary line with the count
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 2, lines
+    assert "500 more" in lines[1] and "501 in all" in lines[1]
+    assert inbox.rejected["oversized"] == 501
