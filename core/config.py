@@ -146,6 +146,20 @@ class ZenohConfig(_Strict):
     config_file: str | None = Field(None, description="a Zenoh JSON5 config to use instead")
 
 
+class PersistConfig(_Strict):
+    """The learner's store (``<recordings_dir>/<run_id>.learner/``); resuming a recording."""
+
+    checkpoint_every: int = Field(
+        200, ge=1, description="learner: checkpoint the whole algorithm every N transitions"
+    )
+    checkpoint_period_s: float = Field(
+        5.0, gt=0, description="learner: and at least this often [s] while transitions arrive"
+    )
+    resume: str | None = Field(
+        None, description="an MCAP recording whose database and last weights this run starts from"
+    )
+
+
 class RunConfig(_Strict):
     run_id: str = Field("run", pattern=r"^[A-Za-z0-9_-]{1,64}$")
     seed: int = Field(1, ge=0)
@@ -156,6 +170,7 @@ class RunConfig(_Strict):
     stop: StopConfig = StopConfig(trials=150)
     zenoh: ZenohConfig = ZenohConfig()
     recordings_dir: str = "recordings"
+    persist: PersistConfig = PersistConfig()
     action_guard_ms: float = Field(
         2.0, ge=0, description="realtime: an action later than the next deadline minus this misses"
     )

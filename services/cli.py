@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 from services.profiles import CLEAR, DEFAULT_PROFILE, ConfigError, build_config, parse_set
+from services.replay import RecordingError
 
 
 def _average(v: str):
@@ -48,6 +50,15 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--run-id", help="run id (default: the profile's, with a time stamp)")
     p.add_argument("--base-port", type=int, help="first of five loopback ports (7447)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--resume", metavar="FILE",
+                   help="a new run starting from this recording's database and last weights "
+                        "(its config, with any flags given here applied)")
+
+    p = sub.add_parser("learn", help="the learner's algorithm offline on a recording")
+    p.add_argument("file")
+    p.add_argument("-o", "--out", help="weights JSON (default: FILE's name .weights.json)")
+    p.add_argument("--extra-updates", type=int, default=0, metavar="N",
+                   help="then N more sample updates of the internal loop over the database")
 
     p = sub.add_parser("train", help="the same lockstep run in one process, no bus (fast)")
     _add_run_args(p)
@@ -68,6 +79,17 @@ def main(argv: list[str] | None = None) -> None:
     q = rs.add_parser("plot", help="learning-curve PNG from the recording alone")
     q.add_argument("file")
     q.add_argument("-o", "--out")
+    q = rs.add_parser("recover", help="a finished copy of what an unfinished file holds")
+    q.add_argument("file")
+    q.add_argument("-o", "--out", help="default: FILE's name .recovered.mcap")
+    q = rs.add_parser("publish", help="a recording back on the bus, with its timing")
+    q.add_argument("file")
+    q.add_argument("--speed", type=float, default=1.0, help="time scale; 0 = as fast as possible")
+    q.add_argument("--run-id", help="run id to publish under (default: the recording's)")
+    q.add_argument("--base-port", type=int, help="first port of the peer mesh (the recording's)")
+    q.add_argument("--wait-for", nargs="+", metavar="PROCESS",
+                   help="first wait for these processes' liveliness tokens of the run")
+    q.add_argument("--topics", nargs="+", metavar="PROCESS/TOPIC", help="only these topics")
 
     p = sub.add_parser("service", help="run one process of a launch (used by the launcher)")
     p.add_argument("name", choices=["plant", "explorer", "learner", "recorder"])
@@ -75,7 +97,20 @@ def main(argv: list[str] | None = None) -> None:
 
     a = ap.parse_args(argv)
     try:
-        if a.cmd == "launch":
+        if a.cmd == "launch" and a.resume:
+            from services.offline import recording_config
+            from services.profiles import config_from
+
+            src, _ = recording_config(a.resume)
+            o = _run_overrides(a)
+            o["run_id"] = a.run_id or f"{src.run_id[:44]}-r{time.strftime('%Y%m%d-%H%M%S')}"
+            o["persist.resume"] = str(Path(a.resume).resolve())
+            cfg = config_from(src.model_dump(mode="json"), o)
+            from services.launcher import launch
+
+            res = launch(cfg, quiet=a.quiet)
+            sys.exit(130 if res.interrupted else 0)
+        elif a.cmd == "launch":
             o = _run_overrides(a)
             if a.run_id is None:
                 base = build_config(a.profile, o).run_id
@@ -87,6 +122,16 @@ def main(argv: list[str] | None = None) -> None:
 
             res = launch(cfg, quiet=a.quiet)
             sys.exit(130 if res.interrupted else 0)
+        elif a.cmd == "learn":
+            from services.offline import learn, write_weights
+
+            res = learn(a.file, a.extra_updates)
+            out = a.out or str(Path(a.file).with_suffix("")) + ".weights.json"
+            write_weights(res, out)
+            print(f"{out}: {res['algorithm']} after {res['transitions']} transitions "
+                  f"(database {res['db_size']}), {res['extra_updates']} extra updates"
+                  + ("; actor equals the last published weights"
+                     if res["equals_last_published"] else ""))
         elif a.cmd == "train":
             from services.train import train_many
 
@@ -103,6 +148,14 @@ def main(argv: list[str] | None = None) -> None:
 
             if a.replay_cmd == "summary":
                 print(replay.summary_text(replay.load(a.file)))
+            elif a.replay_cmd == "recover":
+                r = replay.recover(a.file, a.out)
+                print(f"{r.out}: {r.messages} messages, {r.channels} channels, {r.schemas} "
+                      f"schemas, {r.metadata} metadata"
+                      + (" (the source was finished already)" if r.complete else ""))
+            elif a.replay_cmd == "publish":
+                replay.publish(a.file, speed=a.speed, run_id=a.run_id, base_port=a.base_port,
+                               wait_for=a.wait_for, topics=set(a.topics) if a.topics else None)
             else:
                 print(replay.plot(replay.load(a.file), a.out))
         elif a.cmd == "service":
@@ -111,7 +164,7 @@ def main(argv: list[str] | None = None) -> None:
             from services.runtime import load_run_config
 
             importlib.import_module(f"services.{a.name}").run(load_run_config(a.config))
-    except (ConfigError, FileNotFoundError) as e:
+    except (ConfigError, FileNotFoundError, RecordingError) as e:
         print(f"irl: error: {e}", file=sys.stderr)
         sys.exit(2)
     except RuntimeError as e:  # a service failed to start or died; the launcher stopped the rest

@@ -100,6 +100,9 @@ def _wait_quiet(progress: Progress, trials, stats, run_id: str, quiet_s=0.5, max
 def launch(cfg: RunConfig, *, quiet: bool = False, plot: bool = True) -> LaunchResult:
     rec_dir = Path(cfg.recordings_dir)
     rec_dir.mkdir(parents=True, exist_ok=True)
+    from services.store import reset
+
+    reset(cfg)  # a fresh run: a learner store on disk from now on means a restarted learner
     config_path = rec_dir / f"{cfg.run_id}.config.json"
     config_path.write_text(cfg.model_dump_json(indent=2))
     log_path = rec_dir / f"{cfg.run_id}.log"

@@ -49,6 +49,14 @@ def build_config(profile: str | None, overrides: dict[str, Any] | None = None) -
             data = tomllib.loads(path.read_text())
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    return config_from(data, overrides)
+
+
+def config_from(data: dict[str, Any], overrides: dict[str, Any] | None = None) -> RunConfig:
+    """A config dict (a profile's, a recording's) with ``overrides`` applied, validated."""
+    import copy
+
+    data = copy.deepcopy(data)
     for k, v in (overrides or {}).items():
         if v is CLEAR:
             _set(data, k, None)

@@ -1,7 +1,9 @@
 """Recorder process: writes every message of the run to one MCAP file, the bytes exactly as
 they travelled, each channel under its model's JSON Schema (``jsonschema``/``json``), so the
-file describes itself and opens in Foxglove. Chunks are flushed at least once a second: a crash
-loses at most the last second.
+file describes itself and opens in Foxglove. Chunks are flushed every FLUSH_PERIOD_S (and when
+the bus is idle): a crash (kill -9) loses at most the last half second, and what reached the
+disk reads as it is (``replay.load``) or copies to a finished file (``irl replay recover``).
+A recorder restarted in a run whose file exists writes the next segment ``<run>.<n>.mcap``.
 """
 
 from __future__ import annotations
@@ -25,6 +27,16 @@ FLUSH_PERIOD_S = 0.5
 
 def recording_path(cfg: RunConfig) -> Path:
     return Path(cfg.recordings_dir) / f"{cfg.run_id}.mcap"
+
+
+def segment_path(cfg: RunConfig) -> Path:
+    """Where this recorder writes: ``<run>.mcap``, or, restarted after a crash (the file is
+    there: a fresh launch removes it first), the next ``<run>.<n>.mcap``, never over a file."""
+    from services.store import run_files
+
+    files = run_files(cfg)
+    base = recording_path(cfg)
+    return base.with_name(f"{cfg.run_id}.{len(files)}.mcap") if files else base
 
 
 def versions() -> dict[str, str]:
@@ -82,7 +94,7 @@ def run(cfg: RunConfig) -> None:
     stop = StopFlag()
     bus = Bus(cfg, "recorder")
     inbox = bus.subscribe("**")
-    path = recording_path(cfg)
+    path = segment_path(cfg)
     rec = McapRecording(path, cfg)
     seeds = derive_seeds(cfg.seed)
     rec.w.add_metadata("run", {"config": cfg.model_dump_json(), "seeds": json.dumps(seeds),

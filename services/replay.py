@@ -16,6 +16,10 @@ from messages import TrialEvent, topic_of
 THRESHOLDS = {"cartpole": 0.75}
 
 
+class RecordingError(ValueError):
+    """Not an MCAP recording of an irl run (or a bad request about one): a one-line error."""
+
+
 @dataclass
 class Recording:
     path: Path
@@ -163,3 +167,172 @@ def save_figure(fig, ax, out: Path) -> Path:
     fig.savefig(out)
     plt.close(fig)
     return out
+
+
+# -- recover: a finished copy of what reached the disk ---------------------------------------
+
+
+@dataclass
+class Recovered:
+    out: Path
+    messages: int
+    schemas: int
+    channels: int
+    metadata: int
+    attachments: int
+    complete: bool  # the source had its footer (it was finished already)
+
+
+def recover(path: str | Path, out: str | Path | None = None) -> Recovered:
+    """Copy every intact record of a (maybe unfinished) MCAP file into a finished one:
+    header, schemas, channels, metadata, attachments and messages, in file order. Reading
+    stops at the first damaged record (a crash's torn tail)."""
+    from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import CompressionType, Writer
+
+    path = Path(path)
+    out = Path(out) if out else path.with_name(path.name.removesuffix(".mcap") + ".recovered.mcap")
+    if out.resolve() == path.resolve():
+        raise RecordingError("recover: the output must differ from the input")
+    schemas: dict[int, int] = {}
+    channels: dict[int, int] = {}
+    pending: dict[int, Channel] = {}  # channels whose schema has not appeared (yet)
+    n = {"messages": 0, "metadata": 0, "attachments": 0}
+    complete = False
+    with open(path, "rb") as f, open(out, "wb") as g:
+        w: Writer | None = None
+
+        def writer(profile: str = "", library: str = "intensive-rl (recovered)") -> Writer:
+            nonlocal w
+            if w is None:
+                w = Writer(g, compression=CompressionType.ZSTD)
+                w.start(profile=profile, library=library)
+            return w
+
+        def add_channel(c: Channel) -> None:
+            sid = schemas.get(c.schema_id, 0) if c.schema_id else 0
+            channels[c.id] = writer().register_channel(
+                topic=c.topic, message_encoding=c.message_encoding, schema_id=sid,
+                metadata=dict(c.metadata))
+
+        try:
+            for r in StreamReader(f, record_size_limit=1 << 30).records:
+                if isinstance(r, Header):
+                    writer(r.profile, r.library)
+                elif isinstance(r, Schema):
+                    if r.id not in schemas:
+                        schemas[r.id] = writer().register_schema(r.name, r.encoding, r.data)
+                        for cid, c in list(pending.items()):
+                            if c.schema_id == r.id:
+                                add_channel(pending.pop(cid))
+                elif isinstance(r, Channel):
+                    if r.id not in channels:
+                        if r.schema_id and r.schema_id not in schemas:
+                            pending[r.id] = r
+                        else:
+                            add_channel(r)
+                elif isinstance(r, Message):
+                    if r.channel_id in channels:
+                        writer().add_message(channels[r.channel_id], log_time=r.log_time,
+                                             data=r.data, publish_time=r.publish_time,
+                                             sequence=r.sequence)
+                        n["messages"] += 1
+                elif isinstance(r, Metadata):
+                    writer().add_metadata(r.name, dict(r.metadata))
+                    n["metadata"] += 1
+                elif isinstance(r, Attachment):
+                    writer().add_attachment(r.create_time, r.log_time, r.name, r.media_type,
+                                            r.data)
+                    n["attachments"] += 1
+                elif isinstance(r, Footer):
+                    complete = True
+                    break
+        except Exception:  # the torn tail of an unfinished file: everything before it is kept
+            pass
+        if w is None:
+            raise RecordingError(f"{path}: not an MCAP file (no intact header)")
+        # The summary section repeats metadata and summary records of the data section;
+        # the data section's records came first, so nothing was lost by stopping at Footer.
+        w.finish()
+    return Recovered(out, n["messages"], len(schemas), len(channels), n["metadata"],
+                     n["attachments"], complete)
+
+
+# -- publish: a recording back on the bus -------------------------------------------------
+
+
+def _check_ours(path: Path) -> Recording:
+    if not path.exists():
+        raise FileNotFoundError(f"no such recording: {path}")
+    try:
+        rec = load(path)
+    except Exception as e:
+        raise RecordingError(f"{path} is not a readable MCAP recording: {e}") from None
+    if not rec.config or not any(topic_of(t) for t in rec.channels):
+        raise RecordingError(f"{path} is not a recording of an irl run "
+                            "(no run config or irl topics)")
+    return rec
+
+
+def publish(path: str | Path, *, speed: float = 1.0, run_id: str | None = None,
+            base_port: int | None = None, wait_for: list[str] | None = None,
+            topics: set[str] | None = None, progress=None) -> int:
+    """Publish a recording's messages under ``irl/<run_id>/...`` (the header's run_id
+    rewritten), with the recorded inter-message timing (``log_time``, the recorder's receipt
+    time) divided by ``speed``; 0 = as fast as possible. Takes the launcher's slot of the
+    embedded peer mesh (port base + 4). Returns the count published."""
+    import sys
+    import time
+
+    from core.config import RunConfig
+    from services.bus import Bus
+
+    path = Path(path)
+    rec = _check_ours(path)
+    if speed < 0:
+        raise RecordingError("--speed must be >= 0")
+    cfg = RunConfig.model_validate(rec.config)
+    data = cfg.model_dump(mode="json")
+    data["run_id"] = run_id or cfg.run_id
+    if base_port is not None:
+        data["zenoh"]["base_port"] = base_port
+    try:
+        new = RunConfig.model_validate(data)  # a bad run id is an error before any bus
+    except ValueError as e:
+        raise RecordingError(f"--run-id / --base-port: {e.errors()[0]['msg']}") from None
+    total = sum(rec.counts.values())
+    out = progress if progress is not None else sys.stderr
+    bus = Bus(new, "launcher")
+    sent = 0
+    try:
+        if wait_for:
+            if not bus.wait_alive(wait_for, timeout=30):
+                raise RuntimeError(f"no {wait_for} on the bus of run {new.run_id}")
+        else:
+            time.sleep(1.0)  # let the peer links form
+        t0 = first = None
+        last_shown = time.monotonic()
+        with open(path, "rb") as f:
+            for _schema, channel, message in _raw_messages(f):
+                t = topic_of(channel.topic)
+                if t is None or (topics is not None and t.suffix not in topics):
+                    continue
+                if first is None:
+                    t0, first = time.monotonic(), message.log_time
+                elif speed > 0:
+                    due = t0 + (message.log_time - first) / 1e9 / speed
+                    while (left := due - time.monotonic()) > 0:
+                        time.sleep(min(left, 0.05))
+                data = json.loads(message.data)
+                data["run_id"] = new.run_id
+                bus.put(t.suffix, json.dumps(data).encode())
+                sent += 1
+                if time.monotonic() - last_shown > 2.0:
+                    last_shown = time.monotonic()
+                    print(f"published {sent}/{total} messages", file=out, flush=True)
+        time.sleep(0.2)  # let the last ones leave before the session closes
+    finally:
+        bus.close()
+    print(f"published {sent} messages as run {new.run_id}", file=out, flush=True)
+    return sent

@@ -1,0 +1,121 @@
+"""Learning from a recording: ``irl learn FILE`` and the start of a resumed run.
+
+``relearn`` runs the recorded run's algorithm, built from the recording's config and learner
+seed, on the recorded transitions in their recorded order, each with the whole intensity of its
+step — the lockstep learner's computation, so for a lockstep recording the actor equals the last
+PolicyWeights its learner published, bit for bit. (For a realtime recording it is the learning
+the run would have done with unlimited CPU, not what its learner did.) A recording of a resumed
+run starts from the recording it resumed (``persist.resume``), recursively.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from core.algorithms import Algorithm, make_algorithm
+from core.config import RunConfig
+from core.runner import build_plant
+from messages import PolicyWeights, TransitionMsg
+
+
+def recording_config(path: str | Path) -> tuple[RunConfig, dict]:
+    from services.replay import _check_ours
+
+    rec = _check_ours(Path(path))
+    return RunConfig.model_validate(rec.config), rec.seeds
+
+
+def recorded(path: str | Path, run_id: str):
+    """(transitions deduplicated by step, last PolicyWeights) of the recording, in file order."""
+    from services.replay import iter_messages
+
+    trs: dict[int, TransitionMsg] = {}
+    last: PolicyWeights | None = None
+    for suffix, m in iter_messages(Path(path), {"explorer/transition", "learner/weights"}):
+        if m.run_id != run_id:
+            continue
+        if suffix == "explorer/transition":
+            trs.setdefault(m.step, m)
+        elif last is None or m.version >= last.version:
+            last = m
+    return list(trs.values()), last
+
+
+def _learn_all(algo: Algorithm, msgs) -> None:
+    from services.learner import _to_transition
+
+    for m in msgs:
+        tr = _to_transition(m, algo)
+        if tr is not None:
+            algo.update(algo.observe(tr))
+
+
+def relearn(path: str | Path, depth: int = 0) -> tuple[Algorithm, RunConfig, PolicyWeights | None]:
+    import torch
+
+    torch.set_num_threads(1)  # the learner's arithmetic
+    cfg, seeds = recording_config(path)
+    if cfg.persist.resume and depth < 20:
+        parent = _resolve(cfg.persist.resume, path)
+        algo = resume_algorithm(parent, cfg, depth + 1)
+    else:
+        algo = make_algorithm(cfg, build_plant(cfg), int(seeds["learner"]))
+    msgs, last = recorded(path, cfg.run_id)
+    _learn_all(algo, msgs)
+    return algo, cfg, last
+
+
+def _resolve(p: str, beside: str | Path) -> Path:
+    q = Path(p)
+    return q if q.exists() else Path(beside).parent / q.name
+
+
+def resume_algorithm(path: str | Path, cfg: RunConfig, depth: int = 0) -> Algorithm:
+    """The algorithm at the end of a recording, for a run that continues it: the learner's
+    final checkpoint beside the recording when it covers every recorded transition (exact,
+    whatever the clock), else ``relearn`` with the actor set to the last published weights."""
+    from services.store import load_checkpoint, store_dir_of
+
+    path = Path(path)
+    src_cfg, _ = recording_config(path)
+    msgs, last = recorded(path, src_cfg.run_id)
+    algo = None
+    try:
+        ck = load_checkpoint(store_dir_of(path))
+    except Exception:  # a damaged checkpoint: learn it again instead
+        ck = None
+    if ck is not None and ck["algo"].n_observed - ck["version_base"] == len(msgs):
+        algo = ck["algo"]
+    if algo is None:
+        algo, _, last = relearn(path, depth)
+        if last is not None:
+            algo.actor.set_flat(last.weights)
+    algo.cfg, algo.a = cfg, cfg.algorithm  # the new run's settings from here on
+    return algo
+
+
+def learn(path: str | Path, extra_updates: int = 0) -> dict:
+    """``irl learn``: the weights (actor and critic) the recording's transitions teach."""
+    algo, cfg, last = relearn(path)
+    done = 0
+    while done < extra_updates:
+        n = algo.update(min(cfg.algorithm.minibatch * 32, extra_updates - done))
+        if n == 0:
+            break
+        done += n
+    db = getattr(algo, "db", None)
+    return {
+        "recording": str(path), "run_id": cfg.run_id, "algorithm": algo.name,
+        "transitions": algo.n_observed, "db_size": len(db) if db is not None else 0,
+        "extra_updates": done, "total_updates": algo.total_updates,
+        "equals_last_published": bool(last is not None and done == 0
+                                      and last.weights == algo.actor.get_flat().tolist()),
+        "actor": algo.actor.get_flat().tolist(), "critic": algo.critic.get_flat().tolist(),
+    }
+
+
+def write_weights(result: dict, out: str | Path) -> Path:
+    out = Path(out)
+    out.write_text(json.dumps(result))
+    return out
