@@ -99,7 +99,7 @@ class LearnerStore:
                     f.truncate(keep)
         self.transitions = read_transitions(path)
         self.lines = len(self.transitions)  # deduplicated count == lines after a rewrite
-        if path.exists() and self.lines != _count_lines(path):  # duplicates on disk: rewrite without them
+        if path.exists() and self.lines != _count_lines(path):  # duplicates: rewrite without
             tmp = path.with_suffix(".tmp")
             tmp.write_bytes(b"".join(m.model_dump_json().encode() + b"\n"
                                      for m in self.transitions))

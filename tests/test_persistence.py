@@ -238,3 +238,31 @@ def test_resume_without_a_checkpoint_learns_the_recording_again(lockstep_recordi
     algo = resume_algorithm(copy, cfg)
     assert algo.actor.get_flat().tolist() == _msgs(copy, "learner/weights")[-1].weights
     assert len(algo.db) == len(_msgs(copy, "explorer/transition"))
+
+
+@pytest.mark.parametrize("name", ["rawc", "rawc_lambda", "sirawc", "irawc", "irawc_lambda",
+                                  "sirawc_lambda", "adhdp", "olmhdp"])
+def test_a_checkpoint_continues_every_algorithm_exactly(name, tmp_path):
+    """What the learner checkpoints (torch.save of the algorithm) continues bit for bit."""
+    import io
+
+    import torch
+
+    cfg = config_from({}, {"algorithm.name": name, "algorithm.n2": 30, "seed": 2})
+    trs = run_lockstep(cfg, keep_transitions=True, max_steps=60).transitions
+    from core.algorithms import make_algorithm
+    from core.runner import build_plant
+    from core.seeding import derive_seeds
+
+    a = make_algorithm(cfg, build_plant(cfg), derive_seeds(2)["learner"])
+    for t in trs[:40]:
+        a.update(a.observe(t))
+    buf = io.BytesIO()
+    torch.save(a, buf)
+    buf.seek(0)
+    b = torch.load(buf, weights_only=False)
+    for t in trs[40:]:
+        a.update(a.observe(t))
+        b.update(b.observe(t))
+    assert a.actor.get_flat().tolist() == b.actor.get_flat().tolist()
+    assert a.critic.get_flat().tolist() == b.critic.get_flat().tolist()
