@@ -351,6 +351,13 @@ def test_safe_action_holds_the_posture():
         res = plant.step(plant.safe_action())
         assert not res.terminated
     assert np.abs(res.obs[3:]).max() < 0.05
+    # Outstretched with the heavy load (gravity needs ~130 Nm) it cannot be held: it is let down
+    # towards the hanging rest until it can be held, and comes to rest low.
+    plant.set_state(np.array([HALF_PI, HALF_PI, HALF_PI, 0.0, 0.0, 0.0]), 3.5)
+    for _ in range(40):
+        res = plant.step(plant.safe_action())
+        assert not res.terminated
+    assert np.cos(res.obs[:3]).sum() < -2.5 and np.abs(res.obs[3:]).max() < 0.1
 
 
 def test_features_and_registration():

@@ -56,9 +56,11 @@ class WeightliftingParams:
     mean_trial_s: float = 10.0  # trial length ~ Exp(mean 10 s) (SPEC-NOTES 11)
     blend_divisor: float = 6.0  # w = 0.5 (1 - sin(pi y3 / 6)), SPEC-NOTES 7 (printed: 3)
     theta_bound: float = 100.0  # the box [-100, 100]^21 of r_{t+1,4} and G (7.3.2)
-    # safe_action(): posture-holding PD gains (alpha coordinates, times the identity).
+    # safe_action(): PD gains (alpha coordinates, times the identity) and the share of the torque
+    # limit the gravity compensation may need for the arm to be held where it is.
     safe_kp: float = 30.0
-    safe_kv: float = 30.0
+    safe_kv: float = 60.0
+    safe_hold_fraction: float = 0.8
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "loads", tuple(float(m) for m in self.loads))  # TOML gives lists
@@ -422,16 +424,24 @@ class Weightlifting(Plant):
         return r3 + r5, unacceptable, {"r3": r3, "r5": r5}
 
     def safe_action(self) -> np.ndarray:
-        """Hold the current posture: the PD law (7.2) with K_p = safe_kp I, K_v = safe_kv I and
-        k_c chosen so that tau* at the current alpha (at rest) is the gravity compensation -h(q)
-        for the trial's actual load. Where that exceeds the 50 Nm limit (an outstretched arm with
-        the heavy load) the arm cannot be held; the damping then slows its fall towards the
-        hanging rest position, which is acceptable. Recomputed at every call, so a run of
-        safe actions keeps re-anchoring at the latest posture.
+        """A fault action: gravity-compensated PD (7.2) that holds the arm, or lets it down.
+
+        ``K_p = safe_kp I``, ``K_v = safe_kv I`` and ``k_c = -h(q) + K_p alpha_target``, so that
+        ``tau* = -h(q) - K_p (alpha - alpha_target) - K_v alpha_dot`` with the gravity term h of
+        the trial's actual load at the current posture. The target is the current posture when
+        its gravity compensation needs at most ``safe_hold_fraction`` of the 50 Nm limit in every
+        joint; otherwise (an outstretched arm with the heavy load cannot be held) it is the
+        hanging rest posture alpha = [pi, pi, pi] (q = [-pi/2, 0, 0]): it has no gravity torque
+        and, the joint box being convex, is reached without crossing a joint limit. Recomputed
+        at every call, so a run of safe actions sinks the arm until it can be held and then holds
+        it. No guarantee from every state: measured over random acceptable states (|alpha_dot|
+        ~ N(0, 1)) about 1 in 10 still hits a stop, those already falling or near a limit.
         """
         s = self.q
         hq = gravity(np.array(s[:3]), self.load_mass, self.p.g)
         alpha = self._obs(s)[:3]
+        if np.abs(hq).max() > self.p.safe_hold_fraction * self.p.tau_max:
+            alpha = np.full(3, math.pi)
         kp, kv = self.p.safe_kp, self.p.safe_kv
         k_c = -hq + kp * alpha
         return np.concatenate([k_c, (kp * np.eye(3)).ravel(), (kv * np.eye(3)).ravel()])
