@@ -15,9 +15,24 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+PLANT_NAMES = ("cartpole", "weightlifting", "mimo")
+
+
 class PlantConfig(_Strict):
-    name: Literal["cartpole"] = "cartpole"
-    substeps: int = Field(50, ge=1, description="RK4 sub-steps per control period")
+    """Which plant, and any of its parameters (the fields of its params dataclass:
+    core/plants/cartpole.CartPoleParams, weightlifting.WeightliftingParams, mimo.MIMOParams)."""
+
+    name: Literal["cartpole", "weightlifting", "mimo"] = "cartpole"
+    params: dict[str, Any] = Field(
+        default_factory=dict, description="plant parameters, e.g. {substeps = 50} (cartpole)"
+    )
+
+    @model_validator(mode="after")
+    def _params(self) -> PlantConfig:
+        from core.plants import plant_params  # the plants do not import the config
+
+        plant_params(self.name, self.params)  # raises ValueError naming a bad field
+        return self
 
 
 _DIST_PARAMS: dict[str, tuple[str, ...]] = {

@@ -32,7 +32,12 @@ class Policy:
 
 
 def make_actor(cfg: RunConfig, plant: Plant, rng: np.random.Generator) -> ArctanMLP:
-    """theta(x; w_theta): as many outputs as phi has parameters (n for a finite set)."""
+    """theta(x; w_theta): the plant's actor kind; an MLP has as many outputs as phi has
+    parameters (n for a finite set)."""
+    if plant.actor_kind == "pd_blend":  # Robot Weightlifting, 7.3.1: 39 parameters
+        from core.blend_policy import BlendPDPolicy
+
+        return BlendPDPolicy(rng, blend_divisor=plant.p.blend_divisor)  # type: ignore[return-value]
     dim = make_policy_distribution(cfg, plant).dim
     return ArctanMLP(plant.feature_dim, cfg.algorithm.hidden_actor, dim, rng)
 

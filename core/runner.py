@@ -40,7 +40,7 @@ class RunResult:
 
 
 def build_plant(cfg: RunConfig) -> Plant:
-    return make_plant(cfg.plant.name, substeps=cfg.plant.substeps)
+    return make_plant(cfg.plant.name, **cfg.plant.params)
 
 
 def run_lockstep(

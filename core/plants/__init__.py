@@ -1,21 +1,41 @@
-"""Plants behind one gymnasium-style interface (``reset``/``step``)."""
+"""Plants behind one gymnasium-style interface (``reset``/``step``), built by profile name."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
 
 from core.plants.base import Plant, StepResult
 from core.plants.cartpole import CartPoleParams, CartPoleSwingUp
 from core.plants.weightlifting import Weightlifting, WeightliftingParams
 
-PLANTS: dict[str, type[Plant]] = {"cartpole": CartPoleSwingUp, "weightlifting": Weightlifting}
+# name -> (plant class, its frozen params dataclass)
+PLANTS: dict[str, tuple[type[Plant], type]] = {
+    "cartpole": (CartPoleSwingUp, CartPoleParams),
+    "weightlifting": (Weightlifting, WeightliftingParams),
+}
+
+
+def plant_params(name: str, params: dict[str, Any] | None = None):
+    """The params dataclass of plant ``name`` with ``params`` set; a ValueError names the
+    unknown or invalid field (so a profile's typo fails before any process starts)."""
+    if name not in PLANTS:
+        raise ValueError(f"unknown plant {name!r}; known: {sorted(PLANTS)}")
+    cls = PLANTS[name][1]
+    params = dict(params or {})
+    known = {f.name for f in dataclasses.fields(cls)}
+    if stray := sorted(set(params) - known):
+        raise ValueError(f"{stray} are not parameters of plant {name!r}; it has {sorted(known)}")
+    try:
+        return cls(**params)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"plant {name!r}: {e}") from None
 
 
 def make_plant(name: str, seed: int | None = None, **params) -> Plant:
-    """Build a plant by its profile name (``cartpole``, ``weightlifting``); ``params`` go to its
-    parameters dataclass."""
-    if name == "cartpole":
-        plant: Plant = CartPoleSwingUp(CartPoleParams(**params))
-    elif name == "weightlifting":
-        plant = Weightlifting(WeightliftingParams(**params))
-    else:
-        raise ValueError(f"unknown plant {name!r}; known: {sorted(PLANTS)}")
+    """Build a plant by its profile name; ``params`` go to its parameters dataclass."""
+    p = plant_params(name, params)
+    plant = PLANTS[name][0](p)
     plant.reset(seed=seed)
     return plant
 
@@ -29,4 +49,5 @@ __all__ = [
     "Weightlifting",
     "WeightliftingParams",
     "make_plant",
+    "plant_params",
 ]

@@ -31,6 +31,10 @@ class Plant(ABC):
     feature_dim: int
     dt: float
     action_limit: float = float("inf")  # |u| beyond this is a malformed action, not a control
+    # The actor theta(x; w): "mlp" (the arctan perceptron of 7.1) or a plant-specific one.
+    actor_kind: str = "mlp"
+    # Labels for the ILRAWC family (6.4): step() puts ``label`` and ``label_states`` in info.
+    has_labels: bool = False
 
     def __init__(self) -> None:
         self.np_random = np.random.default_rng()
@@ -47,6 +51,11 @@ class Plant(ABC):
         """The action a plant applies when control fails (explorer silent or its output
         invalid): documented per plant. The default is zero in every coordinate."""
         return np.zeros(self.action_dim)
+
+    def theta_penalty(self, theta: np.ndarray) -> float:
+        """A reward term that depends on the actor's theta(x_{t+1}), which the plant does not
+        know (e.g. r_{t+1,4} of 7.3.2); whoever computes theta adds it. Default: none."""
+        return 0.0
 
     @abstractmethod
     def features(self, states: np.ndarray) -> np.ndarray:

@@ -291,6 +291,8 @@ class Weightlifting(Plant):
     feature_dim = 6
     # Gains near [-100, 100] plus exploration noise are far below this.
     action_limit = 1.0e4
+    actor_kind = "pd_blend"  # core/blend_policy.BlendPDPolicy, 7.3.1
+    has_labels = True
 
     # Feature normalisation of 7.3.1: omega / 3, omega_dot / 4, interleaved per link.
     FEATURE_SCALE = np.array([3.0, 4.0, 3.0, 4.0, 3.0, 4.0])
@@ -422,6 +424,10 @@ class Weightlifting(Plant):
         if load_elevation(alpha) < 0.0:
             r5 = -max(0.0, alpha[0] - alpha[1], alpha[1] - alpha[2])
         return r3 + r5, unacceptable, {"r3": r3, "r5": r5}
+
+    def theta_penalty(self, theta: np.ndarray) -> float:
+        """r_{t+1,4} of 7.3.2 for the actor's theta(x_{t+1})."""
+        return theta_penalty(theta, self.p.theta_bound)
 
     def safe_action(self) -> np.ndarray:
         """A fault action: gravity-compensated PD (7.2) that holds the arm, or lets it down.
