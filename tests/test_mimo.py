@@ -194,7 +194,7 @@ def test_trials_last_200_steps_and_reset_restarts():
         obs, _ = p.reset()
         assert np.array_equal(obs[:3], np.zeros(3))
         steps = 0
-        while True:
+        while steps < 1000:  # bounded: a trial that never ends fails, not hangs
             res = p.step(p.np_random.uniform(-1, 1, 2))
             steps += 1
             assert not res.terminated
