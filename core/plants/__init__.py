@@ -7,12 +7,14 @@ from typing import Any
 
 from core.plants.base import Plant, StepResult
 from core.plants.cartpole import CartPoleParams, CartPoleSwingUp
+from core.plants.mimo import MIMOParams, NarendraMIMO
 from core.plants.weightlifting import Weightlifting, WeightliftingParams
 
 # name -> (plant class, its frozen params dataclass)
 PLANTS: dict[str, tuple[type[Plant], type]] = {
     "cartpole": (CartPoleSwingUp, CartPoleParams),
     "weightlifting": (Weightlifting, WeightliftingParams),
+    "mimo": (NarendraMIMO, MIMOParams),
 }
 
 
@@ -44,6 +46,8 @@ __all__ = [
     "PLANTS",
     "CartPoleParams",
     "CartPoleSwingUp",
+    "MIMOParams",
+    "NarendraMIMO",
     "Plant",
     "StepResult",
     "Weightlifting",
