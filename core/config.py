@@ -93,7 +93,7 @@ class DistributionConfig(_Strict):
 class AlgorithmConfig(_Strict):
     name: Literal[
         "rawc", "rawc_lambda", "sirawc", "irawc", "adhdp", "olmhdp",
-        "irawc_lambda", "sirawc_lambda",
+        "irawc_lambda", "sirawc_lambda", "ilrawc", "ilrawc_lambda", "silrawc", "silrawc_lambda",
     ] = "irawc"
     gamma: float = Field(0.95, gt=0, lt=1, description="discount (7.2.2)")
     hidden_actor: int = Field(20, ge=1, description="M^theta")

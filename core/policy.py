@@ -30,6 +30,18 @@ class Policy:
         logphi = float(self.dist.log_prob(torch.as_tensor(u[None]), theta)[0])
         return Decision(u, theta[0].numpy().copy(), logphi)
 
+    def theta(self, x: np.ndarray) -> np.ndarray:
+        """theta(x; w) alone (for reward terms that depend on it, Plant.theta_penalty)."""
+        X = torch.as_tensor(self.plant.features(np.asarray(x, dtype=np.float64))[None], dtype=DTYPE)
+        return self.actor(X)[0].numpy()
+
+    def learning_reward(self, reward: float, x_next: np.ndarray) -> float:
+        """The reward the learner gets: the plant's plus its theta-dependent term (r4 of
+        7.3.2 for the lift; nothing for plants without one), at the weights that acted."""
+        if type(self.plant).theta_penalty is Plant.theta_penalty:
+            return reward
+        return reward + self.plant.theta_penalty(self.theta(x_next))
+
 
 def make_actor(cfg: RunConfig, plant: Plant, rng: np.random.Generator) -> ArctanMLP:
     """theta(x; w_theta): the plant's actor kind; an MLP has as many outputs as phi has

@@ -77,7 +77,11 @@ def run_lockstep(
                 np.any(dec.theta < a.theta_low) or np.any(dec.theta > a.theta_high)
             )
             res = plant.step(dec.u)
-            tr = Transition(x, dec.u, res.reward, res.obs, dec.logphi, res.terminated, trial)
+            u, logphi = dec.u, dec.logphi
+            if algo.labelled:  # the ILRAWC family learns from [L_t, H_t] and phi^L_t (6.4)
+                u, logphi = algo.dist.five(res.info, dec.theta)
+            r = policy.learning_reward(res.reward, res.obs)
+            tr = Transition(x, u, r, res.obs, logphi, res.terminated, trial)
             algo.update(algo.observe(tr))  # the step's whole intensity, in one call
             if keep_transitions:
                 out.transitions.append(tr)

@@ -4,6 +4,7 @@ from core.algorithms.adhdp import ADHDP
 from core.algorithms.base import Algorithm, Transition
 from core.algorithms.irawc import IRAWC
 from core.algorithms.irawc_lambda import IRAWCLambda
+from core.algorithms.labelled import ILRAWC, SILRAWC, ILRAWCLambda, SILRAWCLambda
 from core.algorithms.olmhdp import OLMHDP
 from core.algorithms.rawc import RAWC
 from core.algorithms.rawc_lambda import RAWCLambda
@@ -21,6 +22,10 @@ ALGORITHMS: dict[str, type[Algorithm]] = {
     "sirawc_lambda": SIRAWCLambda,  # 6.3 / 7.1.3
     "adhdp": ADHDP,  # Table 7.5
     "olmhdp": OLMHDP,  # Table 7.6
+    "ilrawc": ILRAWC,  # 6.4 (labels), Table 7.9
+    "ilrawc_lambda": ILRAWCLambda,
+    "silrawc": SILRAWC,
+    "silrawc_lambda": SILRAWCLambda,
 }
 
 
@@ -31,13 +36,17 @@ def make_algorithm(cfg: RunConfig, plant: Plant, seed: int) -> Algorithm:
 __all__ = [
     "ADHDP",
     "ALGORITHMS",
+    "ILRAWC",
     "IRAWC",
     "OLMHDP",
     "RAWC",
+    "SILRAWC",
     "SIRAWC",
     "Algorithm",
+    "ILRAWCLambda",
     "IRAWCLambda",
     "RAWCLambda",
+    "SILRAWCLambda",
     "SIRAWCLambda",
     "Transition",
     "make_algorithm",

@@ -50,6 +50,7 @@ class StepStats:
 
 class Algorithm(ABC):
     name: str
+    labelled = False  # the ILRAWC family stores labels [L, H] in place of u (labelled.py)
 
     def __init__(self, cfg: RunConfig, plant: Plant, seed: int) -> None:
         self.cfg, self.a, self.plant = cfg, cfg.algorithm, plant

@@ -76,8 +76,17 @@ class IRAWC(Algorithm):
         self._carry = 0.0  # fractional part of n1 #D carried to the next step
 
     def _database(self) -> TransitionDatabase:
-        """D of Table 7.2 step 3: every five, kept for good."""
-        return TransitionDatabase(self.plant.state_dim, self.plant.action_dim)
+        """D of Table 7.2 step 3: every five, kept for good (SIRAWC: the newest n2)."""
+        return TransitionDatabase(self.plant.state_dim, self.stored_action_dim(),
+                                  max_len=self.max_events())
+
+    def stored_action_dim(self) -> int:
+        """Width of D's action column: u (the labelled family stores [L, H] instead)."""
+        return self.plant.action_dim
+
+    def max_events(self) -> int | None:
+        """D's bound: none for IRAWC."""
+        return None
 
     def intensity(self, size: int) -> float:
         """Sample updates per control step, Table 7.2 step 4: min(n1 #D, n_inf)."""

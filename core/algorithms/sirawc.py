@@ -20,12 +20,11 @@ consecutive control steps must be limited" (6.3, difference 2); Table 7.4 caps i
 from __future__ import annotations
 
 from core.algorithms.irawc import IRAWC
-from core.database import TransitionDatabase
 
 
 class SIRAWC(IRAWC):
     name = "sirawc"
 
-    def _database(self) -> TransitionDatabase:
+    def max_events(self) -> int | None:
         """D of Table 6.1 step 3: the n2 most recent fives."""
-        return TransitionDatabase(self.plant.state_dim, self.plant.action_dim, max_len=self.a.n2)
+        return self.a.n2
