@@ -71,6 +71,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("runs", nargs="+", help="JSON files written by irl train")
     p.add_argument("--plot", help="PNG of the mean learning curves per algorithm")
     p.add_argument("--first", type=int, help="use only each run's first N trials")
+    p.add_argument("--threshold", type=float,
+                   help="average reinforcement to reach (default: the plant's, e.g. 0.75)")
 
     p = sub.add_parser("replay", help="read a recording")
     rs = p.add_subparsers(dest="replay_cmd", required=True)
@@ -142,7 +144,7 @@ def main(argv: list[str] | None = None) -> None:
         elif a.cmd == "results":
             from services.results import report
 
-            print(report(a.runs, a.plot, first=a.first))
+            print(report(a.runs, a.plot, threshold=a.threshold, first=a.first))
         elif a.cmd == "replay":
             from services import replay
 

@@ -13,7 +13,8 @@ from mcap.reader import NonSeekingReader, make_reader
 from core.metrics import step_weighted_curve, trials_to_threshold
 from messages import TrialEvent, topic_of
 
-THRESHOLDS = {"cartpole": 0.75}
+THRESHOLDS = {"cartpole": 0.75, "weightlifting": 7.5, "mimo": -0.115}  # chapter 7
+YLIMS = {"cartpole": (-1.5, 1.1), "weightlifting": (-10.0, 10.5), "mimo": (-2.0, 0.0)}
 
 
 class RecordingError(ValueError):
@@ -153,7 +154,7 @@ def plot_curve(rewards, steps, config: dict, out: Path, window: int = 10) -> Pat
     a = config.get("algorithm", {}).get("name", "?")
     ax.set(xlabel="trial", ylabel="average reinforcement",
            title=f"{plant} / {a} / seed {config.get('seed')} ({config.get('clock')})",
-           ylim=(-1.5, 1.1))
+           ylim=YLIMS.get(plant))
     return save_figure(fig, ax, out)
 
 

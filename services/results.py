@@ -1,9 +1,10 @@
 """``irl results RUN.json ...``: the figures of docs/results.md from ``irl train`` outputs.
 
-Per run: trials until the step-weighted 10-trial average first reaches the threshold, the
-step-weighted average over trials 201-300 (when present), the fraction of those trials that end
-at the track bound, and the plant time used. Runs of one algorithm are drawn together: the mean
-learning curve of the seeds with a min-max band.
+Per run: trials until the step-weighted 10-trial average first reaches the plant's threshold
+(cart-pole 0.75, lift 7.5, MIMO -0.115; ``--threshold`` for another), the step-weighted average
+over trials 201-300 (when present), the fraction of those trials that end at an unacceptable
+state, the average of trials 191-200 (MIMO's "after 200 trials") and the plant time used. Runs
+of one algorithm are drawn together: the mean learning curve of the seeds with a min-max band.
 """
 
 from __future__ import annotations
@@ -42,38 +43,63 @@ def run_row(run: dict, threshold: float, late=(200, 300)) -> dict:
         out["late_average"] = step_weighted_average(r[lo:hi], s[lo:hi])
         out["late_min_window"] = float(step_weighted_curve(r[lo:hi], s[lo:hi]).min())
         out["late_bound_fraction"] = float(term[lo:hi].mean())
+    if len(r) >= 200:
+        out["at200_average"] = step_weighted_average(r[190:200], s[190:200])
     out["last100_average"] = step_weighted_average(r[-100:], s[-100:])
     out["last100_bound_fraction"] = float(term[-100:].mean())
     return out
 
 
-# Trials to an average reinforcement of 0.75 on the cart-pole, 7.2.3 (means of 10 runs).
-THESIS_CARTPOLE = {"rawc": 2000, "rawc_lambda": 1500, "sirawc": 750, "sirawc_lambda": 650,
-                   "irawc": 120, "irawc_lambda": 80}
+# Per plant: the threshold of chapter 7, the thesis's trials to it (means of 10 runs: 7.2.3,
+# 7.3.3, 7.4.3), the plot's range.
+PLANTS = {
+    "cartpole": {"title": "Cart-Pole Swing-Up", "threshold": 0.75, "ylim": (-1.5, 1.1),
+                 "thesis": {"rawc": 2000, "rawc_lambda": 1500, "sirawc": 750,
+                            "sirawc_lambda": 650, "irawc": 120, "irawc_lambda": 80}},
+    "weightlifting": {"title": "Robot Weightlifting", "threshold": 7.5, "ylim": (-10.0, 10.5),
+                      "thesis": {"rawc": 2300, "irawc": 700, "sirawc": 1200, "ilrawc": 230,
+                                 "ilrawc_lambda": 170}},
+    "mimo": {"title": "Narendra's MIMO", "threshold": -0.115, "ylim": (-2.0, 0.0),
+             "thesis": {"irawc": 200, "sirawc": 4000, "rawc": "> 10000"}},
+}
+THESIS_CARTPOLE = PLANTS["cartpole"]["thesis"]
 
 
-def summary_table(rows: list[dict]) -> list[str]:
+def plant_of(runs: list[dict]) -> str:
+    names = {r["config"]["plant"]["name"] for r in runs}
+    if len(names) != 1:
+        raise ValueError(f"one plant per report, got {sorted(names)}")
+    return names.pop()
+
+
+def summary_table(rows: list[dict], plant: str = "cartpole",
+                  threshold: float | None = None) -> list[str]:
     """Per algorithm: median and range over seeds of trials-to-threshold, beside the thesis."""
+    spec = PLANTS[plant]
+    threshold = spec["threshold"] if threshold is None else threshold
     by: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
         by[r["name"]].append(r)
-    out = ["| algorithm | seeds | trials to 0.75: median [range] | reached | thesis | "
-           "avg. 201-300 (mean) | bound hits 201-300 (pooled) |", "|---|---|---|---|---|---|---|"]
+    out = [f"| algorithm | seeds | trials to {threshold:g}: median [range] | reached | thesis | "
+           "avg. 201-300 (mean) | unacceptable 201-300 (pooled) | avg. 191-200 (mean) |",
+           "|---|---|---|---|---|---|---|---|"]
     for name, rs in sorted(by.items()):
         hits = [r["to_threshold"] for r in rs if r["to_threshold"] is not None]
         med = f"{int(np.median(hits))} [{min(hits)}-{max(hits)}]" if hits else "not reached"
         late = [r["late_average"] for r in rs if "late_average" in r]
         bound = [r["late_bound_fraction"] for r in rs if "late_bound_fraction" in r]
-        thesis = THESIS_CARTPOLE.get(rs[0]["algorithm"], "-")
-        out.append(
-            f"| {name} | {len(rs)} | {med} | {len(hits)}/{len(rs)} | {thesis} | "
-            f"{np.mean(late):.3f} | {np.mean(bound):.1%} |" if late else
-            f"| {name} | {len(rs)} | {med} | {len(hits)}/{len(rs)} | {thesis} | - | - |"
-        )
+        at200 = [r["at200_average"] for r in rs if "at200_average" in r]
+        thesis = spec["thesis"].get(rs[0]["algorithm"], "-") if threshold == spec["threshold"] \
+            else "-"
+        late_s = f"{np.mean(late):.3f} | {np.mean(bound):.1%}" if late else "- | -"
+        at200_s = f"{np.mean(at200):.3f}" if at200 else "-"
+        out.append(f"| {name} | {len(rs)} | {med} | {len(hits)}/{len(rs)} | {thesis} | "
+                   f"{late_s} | {at200_s} |")
     return out
 
 
-def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float) -> Path:
+def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float,
+              plant: str = "cartpole") -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -91,25 +117,28 @@ def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float) -> Pat
         ax.fill_between(x, C.min(0), C.max(0), alpha=0.2)
     ax.axhline(threshold, ls="--", color="k", lw=1, label=f"threshold {threshold}")
     ax.set(xlabel="trial", ylabel="average reinforcement (step-weighted, 10 trials)",
-           ylim=(-1.5, 1.1), title="Cart-Pole Swing-Up, lockstep, Table 7.4 parameters")
+           ylim=PLANTS[plant]["ylim"], title=f"{PLANTS[plant]['title']}, lockstep")
     if max(len(r["steps"]) for rs in groups.values() for r in rs) > 1000:
         ax.set_xscale("log")
     return save_figure(fig, ax, out)
 
 
-def report(paths: list[str], out: str | None, threshold: float = 0.75,
+def report(paths: list[str], out: str | None, threshold: float | None = None,
            first: int | None = None) -> str:
     """Tables (per run, per algorithm) and, with ``out``, the curves; ``first`` keeps only each
     run's first trials (to compare runs of different lengths)."""
     runs = [load_run(Path(p)) for p in paths]
+    plant = plant_of(runs)
+    threshold = PLANTS[plant]["threshold"] if threshold is None else threshold
     if first is not None:
         for run in runs:
             for k in ("steps", "total_reward", "terminal", "wall_s", "x0"):
                 if k in run:
                     run[k] = run[k][:first]
-    lines = ["| algorithm | seed | trials run | trials to 0.75 | plant time to 0.75 | "
-             "avg. trials 201-300 | worst 10-trial window 201-300 | bound hits 201-300 | "
-             "avg. last 100 | bound hits last 100 |",
+    t = f"{threshold:g}"
+    lines = [f"| algorithm | seed | trials run | trials to {t} | plant time to {t} | "
+             "avg. trials 201-300 | worst 10-trial window 201-300 | unacceptable 201-300 | "
+             "avg. last 100 | unacceptable last 100 |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     groups: dict[str, list[dict]] = defaultdict(list)
     rows = []
@@ -129,9 +158,9 @@ def report(paths: list[str], out: str | None, threshold: float = 0.75,
             f"{f(row.get('late_bound_fraction'), '.1%')} | {row['last100_average']:.3f} | "
             f"{row['last100_bound_fraction']:.1%} |"
         )
-    lines += ["", *summary_table(rows)]
+    lines += ["", *summary_table(rows, plant, threshold)]
     if out:
-        png = plot_runs(groups, Path(out), threshold)
+        png = plot_runs(groups, Path(out), threshold, plant)
         lines.append(f"\n![learning curves]({png.name})")
     return "\n".join(lines)
 
