@@ -146,6 +146,25 @@ class ZenohConfig(_Strict):
     config_file: str | None = Field(None, description="a Zenoh JSON5 config to use instead")
 
 
+class SuperviseConfig(_Strict):
+    """The launcher's supervisor (``irl launch``): a service that dies (non-zero exit, killed)
+    is started again, at most ``max_restarts`` times per process within any ``window_s``;
+    every death and restart is published on ``launcher/process`` and so recorded."""
+
+    enabled: bool | None = Field(
+        None, description="restart dead services; None: on for realtime runs, off for lockstep"
+    )
+    processes: list[Literal["explorer", "learner"]] = Field(
+        ["explorer", "learner"],
+        description="the services restarted; a dead plant or recorder ends the run",
+    )
+    max_restarts: int = Field(3, ge=0, description="restarts of one process within window_s")
+    window_s: float = Field(60.0, gt=0, description="the window of max_restarts [s]")
+
+    def on(self, clock: str) -> bool:
+        return self.enabled if self.enabled is not None else clock == "realtime"
+
+
 class RunConfig(_Strict):
     run_id: str = Field("run", pattern=r"^[A-Za-z0-9_-]{1,64}$")
     seed: int = Field(1, ge=0)
@@ -159,3 +178,7 @@ class RunConfig(_Strict):
     action_guard_ms: float = Field(
         2.0, ge=0, description="realtime: an action later than the next deadline minus this misses"
     )
+    fault_misses: int = Field(
+        3, ge=1, description="realtime: this many missed actions in a row are a control fault"
+    )
+    supervise: SuperviseConfig = SuperviseConfig()

@@ -37,6 +37,10 @@ class PlantState(Header):
         None, ge=0, description="seconds from publishing the previous state to its action's arrival"
     )
     deadline_misses: int = Field(0, ge=0, description="running count of missed actions")
+    fault: bool = Field(
+        False, description="control fault: the plant's safe action was applied over the last "
+        "period and the trial ends (reason 'fault'); the state also has truncated set"
+    )
 
 
 class Action(Header):
@@ -78,7 +82,8 @@ class TrialEvent(Header):
     trial: int = Field(ge=0)
     steps: int = Field(0, ge=0)
     total_reward: float = 0.0
-    reason: Literal["", "unacceptable", "timeout", "stopped"] = ""
+    # "fault": the explorer fell silent (token gone, or fault_misses actions missed in a row).
+    reason: Literal["", "unacceptable", "timeout", "stopped", "fault"] = ""
     deadline_misses: int = Field(0, ge=0, description="running count of missed actions")
 
 
@@ -99,3 +104,16 @@ class RunMeta(Header):
     config: dict[str, Any]
     seeds: dict[str, int]
     versions: dict[str, str]
+
+
+class ProcessEvent(Header):
+    """The launcher's supervisor: a service died, was restarted (and is alive again), or the
+    restart limit was reached and the run is given up."""
+
+    process: Literal["plant", "explorer", "learner", "recorder"]
+    kind: Literal["died", "restarted", "gave_up"]
+    exit_code: int | None = Field(None, description="the dead process's; -N = killed by signal N")
+    restart_count: int = Field(0, ge=0, description="restarts of this process so far in the run")
+    downtime_s: float | None = Field(
+        None, ge=0, description="restarted: from the death seen to the new process's token"
+    )

@@ -14,6 +14,7 @@ from messages.models import (
     LearnerStats,
     PlantState,
     PolicyWeights,
+    ProcessEvent,
     RunMeta,
     TransitionMsg,
     TrialEvent,
@@ -43,6 +44,7 @@ TOPICS: dict[str, Topic] = {
         Topic("learner", "weights", PolicyWeights),
         Topic("learner", "stats", LearnerStats),
         Topic("recorder", "meta", RunMeta),
+        Topic("launcher", "process", ProcessEvent),
     )
 }
 

@@ -1,9 +1,14 @@
 """Zenoh plumbing shared by every process: sessions, publishers with sequence numbers,
-non-blocking subscriber inboxes that validate what they receive, liveliness tokens.
+non-blocking subscriber inboxes that validate what they receive, liveliness tokens and their
+watchers, and the newest value of a topic served to late joiners.
 
-Callbacks only put raw bytes on a queue (never block in a Zenoh callback); parsing and
-validation happen in the consumer's thread, where a rejected message is counted and logged
-once per kind.
+Callbacks only put raw bytes (or a liveliness change) on a queue, or reply with bytes already
+held: they never block. Parsing and validation happen in the consumer's thread, where a
+rejected message is counted and logged once per kind.
+
+Fault detection uses the liveliness tokens: a process's token disappears within milliseconds
+of its death (the kernel closes its loopback TCP links, Zenoh drops the peer's declarations;
+measured 3-5 ms after kill -9), and ``Liveness`` sees that as a DELETE sample.
 """
 
 from __future__ import annotations
@@ -95,6 +100,42 @@ class Inbox:
         return None
 
 
+class Liveness:
+    """Which processes of the run hold a liveliness token, from a liveliness subscriber with
+    history (the tokens already there are reported first). The callback only queues the
+    change; ``poll`` applies them in the consumer's thread."""
+
+    def __init__(self) -> None:
+        self.q: queue.SimpleQueue[tuple[str, bool, float]] = queue.SimpleQueue()
+        self.alive: set[str] = set()
+        self.lost_at: dict[str, float] = {}  # monotonic time each process's token last went
+        self.up_at: dict[str, float] = {}  # ... and last came
+
+    def callback(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        self.q.put((name, sample.kind == zenoh.SampleKind.PUT, time.monotonic()))
+
+    def poll(self) -> list[tuple[str, bool]]:
+        """Apply queued changes; returns them, (process, alive) in order of arrival."""
+        out = []
+        while True:
+            try:
+                name, up, t = self.q.get_nowait()
+            except queue.Empty:
+                return out
+            if up:
+                self.alive.add(name)
+                self.up_at[name] = t
+            else:
+                self.alive.discard(name)
+                self.lost_at[name] = t
+            out.append((name, up))
+
+    def is_alive(self, process: str) -> bool:
+        self.poll()
+        return process in self.alive
+
+
 class Bus:
     def __init__(self, cfg: RunConfig, process: str) -> None:
         self.cfg, self.process, self.run_id = cfg, process, cfg.run_id
@@ -103,6 +144,8 @@ class Bus:
         self._seq: Counter[str] = Counter()
         self._subs: list[zenoh.Subscriber] = []
         self._token: zenoh.LivelinessToken | None = None
+        self._last: dict[str, bytes] = {}  # newest payload of each topic served by serve_latest
+        self._queryables: list[zenoh.Queryable] = []
 
     # -- publishing -------------------------------------------------------------------------
     def publish(self, suffix: str, plant_time: float, **fields) -> BaseModel:
@@ -127,7 +170,28 @@ class Bus:
                 express=realtime,
             )
             self._pubs[suffix] = pub
+        if suffix in self._last:
+            self._last[suffix] = payload
         pub.put(payload)
+
+    def serve_latest(self, suffix: str) -> None:
+        """Answer queries on the topic's key with its newest payload, so a process that starts
+        (or restarts) later gets it at once (``get_latest``) instead of waiting for the next."""
+        self._last.setdefault(suffix, b"")
+        k = key(self.run_id, suffix)
+
+        def reply(query: zenoh.Query) -> None:  # bytes already held: nothing blocks here
+            if payload := self._last.get(suffix):
+                query.reply(k, payload)
+
+        self._queryables.append(self.session.declare_queryable(k, reply))
+
+    def get_latest(self, suffix: str, timeout: float = 1.0) -> bytes | None:
+        """The newest payload of a topic served by another process's ``serve_latest``."""
+        for r in self.session.get(key(self.run_id, suffix), timeout=timeout):
+            if r.ok is not None:
+                return r.ok.payload.to_bytes()
+        return None
 
     # -- subscribing ------------------------------------------------------------------------
     def subscribe(self, suffix: str) -> Inbox:
@@ -141,6 +205,13 @@ class Bus:
     def declare_alive(self) -> None:
         """Announce readiness: call after every subscriber is declared."""
         self._token = self.session.liveliness().declare_token(alive_key(self.run_id, self.process))
+
+    def watch_alive(self) -> Liveness:
+        """A ``Liveness`` kept up to date by a liveliness subscriber on this run's tokens."""
+        live = Liveness()
+        self._subs.append(self.session.liveliness().declare_subscriber(
+            alive_key(self.run_id), live.callback, history=True))
+        return live
 
     def alive(self) -> set[str]:
         replies = self.session.liveliness().get(alive_key(self.run_id), timeout=1.0)
@@ -161,6 +232,8 @@ class Bus:
             s.undeclare()
         for p in self._pubs.values():
             p.undeclare()
+        for q in self._queryables:
+            q.undeclare()
         if self._token is not None:
             self._token.undeclare()
         self.session.close()

@@ -4,6 +4,14 @@ u ~ phi(. ; theta(x; w)) under the newest weights it holds, and hands the learne
 In ``lockstep`` it first waits until the learner has processed every transition sent so far
 (weights version >= transitions sent), so the learner's whole intensity for step t lands before
 the action for step t+1 is drawn.
+
+Faults: the explorer declares its liveliness token only once it holds weights (it asks the
+learner for the newest ones, so a restarted explorer is ready at once): the plant takes the
+token as "ready to answer". If the learner dies, the explorer goes on controlling with the last
+good weights (in realtime it never waits for the learner) and keeps publishing its transitions,
+which the recorder records. When the learner's token has gone, the next weights to arrive come
+from a new learner and are adopted whatever their version (a fresh learner starts again at 0; a
+rebuilt one at what it rebuilt); in lockstep the count of transitions it is owed restarts there.
 """
 
 from __future__ import annotations
@@ -30,44 +38,71 @@ def run(cfg: RunConfig) -> None:
     bus = Bus(cfg, "explorer")
     states = bus.subscribe("plant/state")
     weights = bus.subscribe("learner/weights")
-    bus.declare_alive()
+    live = bus.watch_alive()
     try:
         if bus.wait_alive(["recorder", "learner"], timeout=60, stop=stop):
-            _loop(cfg, bus, states, weights, stop, log)
+            _loop(cfg, bus, states, weights, live, stop, log)
     finally:
         bus.close()
 
 
-def _loop(cfg: RunConfig, bus: Bus, states, weights, stop: StopFlag, log) -> None:
+def _loop(cfg: RunConfig, bus: Bus, states, weights, live, stop: StopFlag, log) -> None:
     plant = build_plant(cfg)
     policy = make_policy(cfg, plant)
     rng = np.random.default_rng(derive_seeds(cfg.seed)["explorer"])
     lockstep = cfg.clock == "lockstep"
     version = -1
-
-    def take_weights(block_until: int | None) -> None:
-        """Adopt the newest valid weights; in lockstep wait for version >= block_until."""
-        nonlocal version
-        while not stop():
-            timeout = 0.2 if block_until is not None and version < block_until else 0
-            msg = weights.get(PolicyWeights, cfg.run_id, timeout=timeout)
-            if msg is None:
-                if block_until is None or version >= block_until:
-                    return
-                continue
-            if msg.version <= version:
-                continue
-            try:
-                policy.actor.set_flat(msg.weights)
-            except ValueError as e:
-                weights.reject(f"weights: {e}")
-                continue
-            version = msg.version
-
-    take_weights(0)  # the learner's initial weights
     sent = 0
+    new_learner = False  # the learner's token went: adopt the next weights, whatever version
+
+    def adopt(msg: PolicyWeights) -> None:
+        nonlocal version, sent, new_learner
+        if msg.version <= version and not new_learner:
+            return
+        try:
+            policy.actor.set_flat(msg.weights)
+        except ValueError as e:
+            weights.reject(f"weights: {e}")
+            return
+        if new_learner:
+            log.info("weights of the new learner: version %d (was %d)", msg.version, version)
+            if lockstep:
+                sent = msg.version  # what the new learner has is what it is owed
+            new_learner = False
+        version = msg.version
+
+    def take_weights(wait: bool) -> None:
+        """Adopt the newest valid weights; with ``wait``, until version >= transitions sent."""
+        while not stop():
+            behind = wait and version < sent
+            msg = weights.get(PolicyWeights, cfg.run_id, timeout=0.2 if behind else 0)
+            if msg is None:
+                if not behind:
+                    return
+                watch_learner()
+                raw = bus.get_latest("learner/weights", 0.5) if version < 0 else None
+                if raw and (latest := weights.decode(raw, PolicyWeights, cfg.run_id)):
+                    adopt(latest)  # (re)started after the learner published
+                continue
+            adopt(msg)
+
+    def watch_learner() -> None:
+        nonlocal new_learner
+        for name, up in live.poll():
+            if name != "learner":
+                continue
+            if up:
+                log.info("learner alive")
+            elif not new_learner:
+                take_weights(False)  # the last weights of the one that went, if still queued
+                new_learner = True
+                log.warning("learner gone: controlling with weights version %d", version)
+
+    take_weights(True)  # the learner's initial (or, after a restart of ours, newest) weights
+    bus.declare_alive()  # ready to answer: the plant starts a trial when it sees this token
     prev: tuple[PlantState, Decision, int] | None = None
     while not stop() or not states.q.empty():  # on stop, hand over the states still queued
+        watch_learner()
         s = states.get(PlantState, cfg.run_id, timeout=0.2)
         if s is None:
             continue
@@ -90,7 +125,7 @@ def _loop(cfg: RunConfig, bus: Bus, states, weights, stop: StopFlag, log) -> Non
             tr = None
         if s.terminal or s.truncated:
             continue
-        take_weights(sent if lockstep else None)
+        take_weights(lockstep)
         dec = policy.act(np.asarray(s.x), rng)
         bus.publish("explorer/action", s.plant_time, step=s.step, u=dec.u.tolist(),
                     theta=dec.theta.tolist(), logphi=dec.logphi, weights_version=version)

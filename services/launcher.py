@@ -5,6 +5,14 @@ itself with a Zenoh liveliness token once its subscribers are up, and the plant 
 only when all are there. Children run in their own sessions, so a Ctrl-C reaches the launcher
 alone, which then stops them in order: plant, explorer, learner, recorder (which drains the bus
 and closes the MCAP file). No process outlives the launcher.
+
+Supervisor (``supervise``; on by default for realtime runs): an explorer or learner that dies
+(non-zero exit, or killed) is started again with the same config, at most
+``supervise.max_restarts`` times per process within any ``supervise.window_s``; one more death
+gives the run up (the others are stopped as on Ctrl-C, exit 1). Each death, restart (published
+when the new process's liveliness token appears, with the downtime from the death) and giving up
+is a ``ProcessEvent`` on ``launcher/process`` (so it is in the MCAP file), a line on stdout and
+in the run's log. A dead plant or recorder ends the run, as without supervision.
 """
 
 from __future__ import annotations
@@ -18,8 +26,8 @@ from pathlib import Path
 
 from core.config import RunConfig
 from core.metrics import step_weighted_curve
-from messages import LearnerStats, TrialEvent
-from services.bus import Bus
+from messages import LearnerStats, ProcessEvent, TrialEvent
+from services.bus import Bus, Liveness
 from services.recorder import recording_path
 
 ORDER = ("recorder", "learner", "explorer", "plant")
@@ -32,6 +40,7 @@ class LaunchResult:
     trials: int
     exit_codes: dict[str, int | None]
     interrupted: bool
+    process_events: list[ProcessEvent]
 
 
 def _spawn(name: str, config_path: Path, log) -> subprocess.Popen:
@@ -63,6 +72,7 @@ class Progress:
         self.misses = 0
         self.t0 = time.monotonic()
         self.started: float | None = None  # monotonic time of the first trial's start
+        self.plant_time = 0.0  # of the newest trial event
 
     def trial_end(self, ev: TrialEvent) -> None:
         self.rewards.append(ev.total_reward)
@@ -81,6 +91,66 @@ class Progress:
               f"({ev.reason:<12})  updates/step {upd}  db {db:>6}  "
               f"deadline misses {self.misses}  {time.monotonic() - self.t0:6.1f}s",
               file=self.out, flush=True)
+
+
+class Supervisor:
+    """Restarts dead services within the limit; records every death and restart."""
+
+    def __init__(self, cfg: RunConfig, bus: Bus, progress: Progress, spawn, log,
+                 quiet: bool) -> None:
+        self.cfg, self.bus, self.progress, self.spawn, self.log = cfg, bus, progress, spawn, log
+        self.on = cfg.supervise.on(cfg.clock)
+        self.quiet = quiet
+        self.live: Liveness = bus.watch_alive()
+        self.restarts: dict[str, list[float]] = {}  # monotonic times of each process's restarts
+        self.pending: dict[str, tuple[float, float]] = {}  # name -> (died at, respawned at)
+        self.spawned: dict[str, float] = {}  # monotonic time of each restart's spawn
+        self.events: list[ProcessEvent] = []
+
+    def event(self, process: str, kind: str, **fields) -> None:
+        ev = self.bus.publish("launcher/process", self.progress.plant_time, process=process,
+                              kind=kind, restart_count=len(self.restarts.get(process, [])),
+                              **fields)
+        self.events.append(ev)
+        line = (f"supervisor: {process} {kind}"
+                + (f", exit code {ev.exit_code}" if ev.exit_code is not None else "")
+                + (f", down {ev.downtime_s:.2f} s" if ev.downtime_s is not None else "")
+                + f" (restarts {ev.restart_count})")
+        self.log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} launcher {line}\n".encode())
+        self.log.flush()
+        if not self.quiet:
+            print(line, flush=True)
+
+    def check(self, procs: dict[str, subprocess.Popen]) -> None:
+        """Called every loop: restart the dead, report the restarted once alive again."""
+        self.live.poll()
+        for name, p in procs.items():
+            if name == "plant" or p.poll() is None:
+                continue
+            code = p.returncode
+            sup = self.cfg.supervise
+            if not (self.on and name in sup.processes and code != 0):
+                raise RuntimeError(f"{name} exited with {code}")
+            now = time.monotonic()
+            died = now
+            lost = self.live.lost_at.get(name)
+            if lost is not None and lost > self.spawned.get(name, 0.0):
+                died = min(died, lost)  # the token went first: a closer time of death
+            self.event(name, "died", exit_code=code)
+            times = self.restarts.setdefault(name, [])
+            if len([t for t in times if now - t < sup.window_s]) >= sup.max_restarts:
+                self.event(name, "gave_up", exit_code=code)
+                raise RuntimeError(f"{name} exited with {code}; gave up after "
+                                   f"{sup.max_restarts} restarts within {sup.window_s:g} s")
+            times.append(now)
+            procs[name] = self.spawn(name)
+            self.spawned[name] = time.monotonic()
+            self.pending[name] = (died, self.spawned[name])
+        for name, (died, spawned) in list(self.pending.items()):
+            up = self.live.up_at.get(name)
+            if up is not None and up > spawned and name in self.live.alive:
+                del self.pending[name]
+                self.event(name, "restarted", downtime_s=up - died)
 
 
 def _interrupt(_sig, _frame) -> None:
@@ -114,8 +184,11 @@ def launch(cfg: RunConfig, *, quiet: bool = False, plot: bool = True) -> LaunchR
     if not quiet:
         print(f"run {cfg.run_id}: {cfg.plant.name} / {cfg.algorithm.name} / {cfg.clock}, "
               f"seed {cfg.seed}; logs in {log_path}", flush=True)
+    sup = None
     try:
         with open(log_path, "ab") as log:
+            sup = Supervisor(cfg, bus, progress, lambda n: _spawn(n, config_path, log), log,
+                             quiet)
             procs["recorder"] = _spawn("recorder", config_path, log)
             if not bus.wait_alive(["recorder"], timeout=30):
                 raise RuntimeError(f"recorder did not start; see {log_path}")
@@ -123,14 +196,15 @@ def launch(cfg: RunConfig, *, quiet: bool = False, plot: bool = True) -> LaunchR
                 procs[name] = _spawn(name, config_path, log)
             t_end = None  # --duration counts from the plant's first state, not from start-up
             while procs["plant"].poll() is None:
-                for name, p in procs.items():
-                    if p.poll() is not None and name != "plant":
-                        raise RuntimeError(f"{name} exited with {p.returncode}; see {log_path}")
+                try:
+                    sup.check(procs)
+                except RuntimeError as e:
+                    raise RuntimeError(f"{e}; see {log_path}") from None
                 if t_end is None and progress.started and cfg.stop.duration_s:
                     t_end = progress.started + cfg.stop.duration_s
                 if t_end is not None and time.monotonic() >= t_end:
                     break
-                _pump(progress, trials, stats, cfg.run_id, timeout=0.1)
+                _pump(progress, trials, stats, cfg.run_id, timeout=0.05)
     except KeyboardInterrupt:
         interrupted = True
         if not quiet:
@@ -160,7 +234,8 @@ def launch(cfg: RunConfig, *, quiet: bool = False, plot: bool = True) -> LaunchR
         raise RuntimeError(f"processes failed: {failed}; see {log_path}")
     if not quiet:
         print(f"recording {path}" + (f"\nlearning curve {png}" if png else ""), flush=True)
-    return LaunchResult(path, png, len(progress.rewards), codes, interrupted)
+    return LaunchResult(path, png, len(progress.rewards), codes, interrupted,
+                        sup.events if sup else [])
 
 
 def _pump(progress: Progress, trials, stats, run_id: str, timeout: float) -> None:
@@ -168,6 +243,7 @@ def _pump(progress: Progress, trials, stats, run_id: str, timeout: float) -> Non
         progress.stats = stats.decode(item[1], LearnerStats, run_id) or progress.stats
     ev = trials.get(TrialEvent, run_id, timeout=timeout)
     while ev is not None:
+        progress.plant_time = max(progress.plant_time, ev.plant_time)
         if ev.kind == "end":
             progress.trial_end(ev)
         elif progress.started is None:

@@ -33,9 +33,10 @@ def run(cfg: RunConfig) -> None:
         os.nice(10)  # control deadlines come first
     bus = Bus(cfg, "learner")
     inbox = bus.subscribe("explorer/transition")
+    bus.serve_latest("learner/weights")  # a (re)started explorer asks for the newest weights
     bus.declare_alive()
     try:
-        if bus.wait_alive(["recorder", "explorer"], timeout=60, stop=stop):
+        if bus.wait_alive(["recorder"], timeout=60, stop=stop):
             _loop(cfg, bus, inbox, stop, log)
     finally:
         bus.close()

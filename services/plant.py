@@ -7,6 +7,18 @@ Clock modes:
   state k must arrive ``action_guard_ms`` before deadline k+1. A late or missing action is a
   deadline miss: the plant holds the previous period's force (zero at a trial's start), marks
   the next state ``action_missed`` (its transition is not learned from) and counts it.
+
+Control faults. A single deadline miss is not a fault: the previous force is held, as above.
+The explorer is *faulty* when its liveliness token is gone (it died: seen within a few ms, and
+the plant stops waiting for the action at once) or, in realtime, when ``fault_misses`` (3)
+actions in a row missed their deadlines (alive but not answering). Then the plant applies its
+documented safe action ``Plant.safe_action()`` (cart-pole: zero force) over the period in which
+the fault is found, so it falls back within one control period of the explorer's death;
+publishes that period's state with ``fault`` (and ``truncated``, so nothing answers or learns
+from it) set, ends the trial with reason ``"fault"``, and keeps the safe action applied (the
+simulation is parked, no states published) until the explorer's token is there again; the
+explorer declares it only once it holds weights. Then a new trial starts at the next deadline
+of the same grid (step ids skip the parked periods).
 """
 
 from __future__ import annotations
@@ -19,7 +31,7 @@ from core.config import RunConfig
 from core.runner import build_plant
 from core.seeding import derive_seeds
 from messages import Action
-from services.bus import Bus
+from services.bus import Bus, Liveness
 from services.runtime import StopFlag, raise_priority, setup_logging
 
 
@@ -30,6 +42,7 @@ def run(cfg: RunConfig) -> None:
         raise_priority(log)
     bus = Bus(cfg, "plant")
     actions = bus.subscribe("explorer/action")
+    live = bus.watch_alive()
     bus.declare_alive()
     try:
         if not bus.wait_alive(["recorder", "explorer", "learner"], timeout=60, stop=stop):
@@ -37,12 +50,15 @@ def run(cfg: RunConfig) -> None:
                 log.error("peers did not come up within 60 s")
                 raise SystemExit(1)
             return
-        _loop(cfg, bus, actions, stop, log)
+        _loop(cfg, bus, actions, live, stop, log)
     finally:
         bus.close()
 
 
-def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
+POLL_S = 0.01  # the longest the plant waits for an action before looking at the explorer's token
+
+
+def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log) -> None:
     plant = build_plant(cfg)
     realtime = cfg.clock == "realtime"
     dt = plant.dt
@@ -51,6 +67,9 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
     rewards: list[float] = []
     lengths: list[int] = []
     x, _ = plant.reset(seed=derive_seeds(cfg.seed)["plant"])
+    t_wait = time.monotonic() + 5.0  # the token the start-up query saw, on the subscriber too
+    while not live.is_alive("explorer") and time.monotonic() < t_wait and not stop():
+        time.sleep(POLL_S)
     t0 = time.monotonic() + 0.05
 
     def deadline(k: int) -> float:
@@ -68,28 +87,34 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
         bus.publish("plant/state", step * dt, step=step, trial=trial, x=x.tolist(),
                     deadline_misses=misses, **kw)
 
+    log.info("all peers alive: stepping (%s clock)", cfg.clock)
     bus.publish("plant/trial", 0.0, kind="start", trial=trial)
     if realtime:
         sleep_until(deadline(0))
     publish_state(trial_step=0)
     trial_step, total, force = 0, 0.0, 0.0
+    in_a_row = 0  # consecutive missed actions
     while not stop():
         # -- the action that answers state `step` -------------------------------------------
         act: Action | None = None
+        gone = False  # the explorer's liveliness token has gone
         while act is None and not stop():
-            timeout = max(0.0, deadline(step + 1) - guard - time.monotonic()) if realtime else 0.2
-            msg = actions.get(Action, cfg.run_id, timeout=timeout)
+            limit = deadline(step + 1) - guard if realtime else time.monotonic() + 0.2
+            msg = actions.get(Action, cfg.run_id,
+                              timeout=max(0.0, min(POLL_S, limit - time.monotonic())))
             if msg is not None and msg.step == step:
                 act = msg
                 latency = time.monotonic() - sent_at
-            elif realtime and time.monotonic() >= deadline(step + 1) - guard:
+            elif not live.is_alive("explorer"):
+                gone = True
+                break
+            elif realtime and time.monotonic() >= limit:
                 break
         if stop():
             break
         missed = act is None
         if missed:
             latency = None
-            misses += 1
             u = np.array([force])  # hold the previous force
         else:
             u = np.asarray(act.u, dtype=float)
@@ -98,7 +123,14 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
                 # carry it into the learner): rejected, counted, and handled as a missed action.
                 actions.reject("action of wrong shape or out of range")
                 missed, u = True, np.array([force])
-                misses += 1
+        misses += missed
+        in_a_row = in_a_row + 1 if missed else 0
+        fault = gone or (realtime and in_a_row >= cfg.fault_misses)
+        if fault:
+            u = plant.safe_action()
+            log.warning("control fault at step %d (%s): safe action %s, trial %d ends",
+                        step, "explorer's token gone" if gone else f"{in_a_row} missed in a row",
+                        u.tolist(), trial)
         res = plant.step(u)
         force = res.info["force"]
         x = res.obs
@@ -108,19 +140,29 @@ def _loop(cfg: RunConfig, bus: Bus, actions, stop: StopFlag, log) -> None:
         if realtime:
             sleep_until(deadline(step))
         publish_state(trial_step=trial_step, reward=res.reward, terminal=res.terminated,
-                      truncated=res.truncated, force=force, answered_step=step - 1,
-                      action_missed=missed, action_latency=latency)
-        if not (res.terminated or res.truncated):
+                      truncated=res.truncated or fault, force=force, answered_step=step - 1,
+                      action_missed=missed, action_latency=latency, fault=fault)
+        if not (res.terminated or res.truncated or fault):
             continue
+        reason = "fault" if fault else "unacceptable" if res.terminated else "timeout"
         bus.publish("plant/trial", step * dt, kind="end", trial=trial, steps=trial_step,
-                    total_reward=total, deadline_misses=misses,
-                    reason="unacceptable" if res.terminated else "timeout")
+                    total_reward=total, deadline_misses=misses, reason=reason)
         trial += 1
         rewards.append(total)
         lengths.append(trial_step)
         if cfg.stop.reached(rewards, lengths):
             trial_step = -1  # no trial open
             break
+        if fault:  # parked under the safe action until the explorer is back
+            in_a_row = 0
+            while not stop() and not live.is_alive("explorer"):
+                time.sleep(POLL_S)
+            if stop():
+                trial_step = -1
+                break
+            log.info("explorer alive: trial %d starts", trial)
+            if realtime:  # back on the grid: the first deadline still ahead
+                step = max(step, int((time.monotonic() - t0) / dt))
         x, _ = plant.reset()
         step += 1  # the reset takes a control period of its own
         trial_step, total, force = 0, 0.0, 0.0

@@ -1,0 +1,175 @@
+"""Fault injection on a realtime cart-pole run (0.1 s period): kill -9 the learner or the
+explorer mid-run and check from the recording alone that control survives, falls back safely,
+is supervised back, and how long each recovery takes. The figures printed here are the ones in
+docs/reliability.md (``python -m pytest -m realtime tests/test_faults.py -s``)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from services.launcher import launch
+from services.profiles import CLEAR
+from services.replay import iter_messages
+from tests.conftest import launch_config
+
+DT = 0.1
+PERIOD_TOL = 0.02  # s: scheduling slack of a busy 2-core machine on a wall-clock instant
+
+
+def _pid_of(service: str, tmp: Path) -> int | None:
+    for p in Path("/proc").iterdir():
+        if not p.name.isdigit():
+            continue
+        try:
+            args = (p / "cmdline").read_bytes().decode(errors="replace").split("\0")
+        except OSError:
+            continue
+        if "service" in args and service in args and any(str(tmp) in a for a in args):
+            return int(p.name)
+    return None
+
+
+class Killer(threading.Thread):
+    """kill -9 ``service`` ``after_s`` seconds after the plant starts stepping."""
+
+    def __init__(self, tmp: Path, run_id: str, service: str, after_s: float) -> None:
+        super().__init__(daemon=True)
+        self.tmp, self.service, self.after_s = tmp, service, after_s
+        self.log = tmp / f"{run_id}.log"
+        self.killed_at: float | None = None  # wall time (time.time) of the kill
+
+    def run(self) -> None:
+        t_end = time.monotonic() + 90
+        while time.monotonic() < t_end:
+            if self.log.exists() and "all peers alive: stepping" in self.log.read_text():
+                break
+            time.sleep(0.05)
+        time.sleep(self.after_s)
+        pid = _pid_of(self.service, self.tmp)
+        assert pid is not None
+        self.killed_at = time.time()
+        os.kill(pid, signal.SIGKILL)
+
+
+def _run_with_kill(tmp: Path, run_id: str, service: str, duration: float, after: float,
+                   **overrides):
+    cfg = launch_config(tmp, run_id, **{
+        "clock": "realtime", "stop.duration_s": duration, "stop.trials": CLEAR,
+        "stop.average": CLEAR, **overrides,
+    })
+    killer = Killer(tmp, run_id, service, after)
+    killer.start()
+    res = launch(cfg, quiet=True)
+    killer.join(5)
+    assert killer.killed_at is not None
+    msgs: dict[str, list] = {}
+    for topic, m in iter_messages(res.recording):
+        msgs.setdefault(topic, []).append(m)
+    return res, killer.killed_at, msgs
+
+
+def _events(msgs, process: str) -> list:
+    return [e for e in msgs.get("launcher/process", []) if e.process == process]
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_learner_killed_control_goes_on_with_the_last_weights(tmp_path):
+    res, t_kill, msgs = _run_with_kill(tmp_path, "kill-learner", "learner", 24.0, 7.0)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    ev = _events(msgs, "learner")
+    assert [e.kind for e in ev] == ["died", "restarted"]
+    assert ev[0].exit_code == -signal.SIGKILL and ev[1].restart_count == 1
+
+    states, actions, weights = msgs["plant/state"], msgs["explorer/action"], msgs["learner/weights"]
+    # Control never missed a deadline and never faulted, through the death and the restart.
+    assert not any(s.action_missed or s.fault for s in states)
+    assert states[-1].deadline_misses == 0
+    assert all(t.reason != "fault" for t in msgs["plant/trial"])
+    t_states = np.array([s.wall_time for s in states])
+    assert abs(np.diff(t_states).mean() - DT) < 1e-3
+
+    old = [w for w in weights if w.wall_time < t_kill]
+    new = [w for w in weights if w.wall_time > t_kill]
+    assert new and new[0].seq == 0  # a new learner (its publisher counts from 0 again)
+    t_back = new[0].wall_time
+    last_version = old[-1].version
+    gap = [a for a in actions if t_kill + 0.2 < a.wall_time < t_back]
+    # Actions kept coming, every state answered, on the last weights of the dead learner.
+    due = {s.step for s in states if t_kill + 0.2 < s.wall_time < t_back - 0.2
+           and not (s.terminal or s.truncated)}
+    assert len(due) >= (t_back - t_kill) / DT / 2 and due <= {a.step for a in gap}
+    assert {a.weights_version for a in gap} == {last_version}
+    # ... and the transitions of that time are in the recording, for a rebuilt learner.
+    tr_gap = [t for t in msgs["explorer/transition"] if t_kill + 0.2 < t.wall_time < t_back]
+    assert len(tr_gap) >= len(gap) - 5
+    # Once the new learner publishes, the explorer adopts its weights.
+    after = [a for a in actions if a.wall_time > t_back + 0.5]
+    assert after and after[-1].weights_version in {w.version for w in new}
+
+    restarted = ev[1].downtime_s
+    lat = np.array([s.action_latency for s in states if s.action_latency is not None])
+    print(f"\nlearner kill -9: restarted, alive after {restarted:.2f} s; first weights "
+          f"{t_back - t_kill:.2f} s after the kill; {len(gap)} actions on version "
+          f"{last_version} meanwhile; deadline misses 0 of {len(states)} states; "
+          f"action latency p99 {1e3 * np.percentile(lat, 99):.2f} ms")
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_explorer_killed_plant_falls_back_and_resumes(tmp_path):
+    res, t_kill, msgs = _run_with_kill(tmp_path, "kill-explorer", "explorer", 20.0, 6.0)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    ev = _events(msgs, "explorer")
+    assert [e.kind for e in ev] == ["died", "restarted"]
+    assert ev[0].exit_code == -signal.SIGKILL
+
+    states, actions = msgs["plant/state"], msgs["explorer/action"]
+    faults = [s for s in states if s.fault]
+    assert len(faults) == 1
+    f = faults[0]
+    before_fault = [s for s in states if t_kill < s.wall_time < f.wall_time]
+    # The safe action (cart-pole: zero force) over the period in which the fault was found,
+    # which starts at most one control period after the kill.
+    assert f.force == 0.0 and f.action_missed and f.truncated
+    assert len(before_fault) <= 1
+    fallback = max(0.0, f.wall_time - DT - t_kill)
+    assert fallback <= DT + PERIOD_TOL
+    # Recorded: the trial ends as a fault right there.
+    ends = [t for t in msgs["plant/trial"] if t.kind == "end" and t.reason == "fault"]
+    assert len(ends) == 1 and ends[0].trial == f.trial and ends[0].wall_time >= f.wall_time
+    # Resumed: a new trial once the explorer is back, answered by the new explorer.
+    starts = [t for t in msgs["plant/trial"] if t.kind == "start" and t.trial == f.trial + 1]
+    assert len(starts) == 1 and starts[0].wall_time > ends[0].wall_time
+    new_actions = [a for a in actions if a.wall_time > t_kill]
+    assert len(new_actions) >= 30 and new_actions[0].seq == 0  # the new explorer's
+    resumed = [s for s in states if s.trial > f.trial]
+    assert resumed and not any(s.action_missed for s in resumed)
+    # No state is published while the plant is parked; the only miss is the fault's period.
+    assert states[-1].deadline_misses == 1
+    assert sum(s.action_missed for s in states) == 1
+
+    t_first = new_actions[0].wall_time
+    print(f"\nexplorer kill -9: safe action from {fallback * 1e3:.0f} ms after the kill "
+          f"(fault state {1e3 * (f.wall_time - t_kill):.0f} ms after); restarted, alive after "
+          f"{ev[1].downtime_s:.2f} s; first action {t_first - t_kill:.2f} s after the kill; "
+          f"deadline misses 1 (the fault period) of {len(states)} states")
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_supervisor_gives_up_past_the_limit(tmp_path):
+    with pytest.raises(RuntimeError, match="gave up after 0 restarts"):
+        _run_with_kill(tmp_path, "give-up", "explorer", 30.0, 1.0,
+                       **{"supervise.max_restarts": 0})
+    assert _pid_of("plant", tmp_path) is None and _pid_of("learner", tmp_path) is None
+    kinds = [(e.process, e.kind) for _t, e in iter_messages(tmp_path / "give-up.mcap",
+                                                           {"launcher/process"})]
+    assert kinds == [("explorer", "died"), ("explorer", "gave_up")]
