@@ -107,13 +107,15 @@ class RunMeta(Header):
 
 
 class ProcessEvent(Header):
-    """The launcher's supervisor: a service died, was restarted (and is alive again), or the
-    restart limit was reached and the run is given up."""
+    """The launcher's supervisor: a service is up for the first time (its liveliness token),
+    died, was restarted (and is alive again), or the restart limit was reached and the run is
+    given up."""
 
     process: Literal["plant", "explorer", "learner", "recorder"]
-    kind: Literal["died", "restarted", "gave_up"]
+    kind: Literal["started", "died", "restarted", "gave_up"]
     exit_code: int | None = Field(None, description="the dead process's; -N = killed by signal N")
     restart_count: int = Field(0, ge=0, description="restarts of this process so far in the run")
     downtime_s: float | None = Field(
-        None, ge=0, description="restarted: from the death seen to the new process's token"
+        None, ge=0, description="started: from the launch; restarted: from the death seen, "
+        "to the (new) process's liveliness token"
     )

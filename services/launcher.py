@@ -10,9 +10,10 @@ Supervisor (``supervise``; on by default for realtime runs): an explorer or lear
 (non-zero exit, or killed) is started again with the same config, at most
 ``supervise.max_restarts`` times per process within any ``supervise.window_s``; one more death
 gives the run up (the others are stopped as on Ctrl-C, exit 1). Each death, restart (published
-when the new process's liveliness token appears, with the downtime from the death) and giving up
-is a ``ProcessEvent`` on ``launcher/process`` (so it is in the MCAP file), a line on stdout and
-in the run's log. A dead plant or recorder ends the run, as without supervision.
+when the new process's liveliness token appears, with the downtime from the death) and giving
+up is a ``ProcessEvent`` on ``launcher/process`` (so it is in the MCAP file), a line on stdout
+and in the run's log; so is each service's first start (token up; time from the launch; log
+only). A dead plant or recorder ends the run, as without supervision.
 """
 
 from __future__ import annotations
@@ -106,6 +107,8 @@ class Supervisor:
         self.pending: dict[str, tuple[float, float]] = {}  # name -> (died at, respawned at)
         self.spawned: dict[str, float] = {}  # monotonic time of each restart's spawn
         self.events: list[ProcessEvent] = []
+        self.t0 = time.monotonic()
+        self.started: set[str] = set()
 
     def event(self, process: str, kind: str, **fields) -> None:
         ev = self.bus.publish("launcher/process", self.progress.plant_time, process=process,
@@ -118,12 +121,16 @@ class Supervisor:
                 + f" (restarts {ev.restart_count})")
         self.log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} launcher {line}\n".encode())
         self.log.flush()
-        if not self.quiet:
+        if not self.quiet and kind != "started":
             print(line, flush=True)
 
     def check(self, procs: dict[str, subprocess.Popen]) -> None:
         """Called every loop: restart the dead, report the restarted once alive again."""
         self.live.poll()
+        for name in procs.keys() - self.started:
+            if name in self.live.alive:
+                self.started.add(name)
+                self.event(name, "started", downtime_s=self.live.up_at[name] - self.t0)
         for name, p in procs.items():
             if name == "plant" or p.poll() is None:
                 continue

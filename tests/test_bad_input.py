@@ -32,6 +32,8 @@ def valid(suffix: str) -> bytes:
                           "total_updates": 2, "mean_abs_td": 0.3, "mean_rho": 1.0,
                           "updates_per_s": 10.0},
         "recorder/meta": {"config": {}, "seeds": {"plant": 1}, "versions": {}},
+        "launcher/process": {"process": "learner", "kind": "restarted", "exit_code": -9,
+                             "restart_count": 1, "downtime_s": 4.5},
     }[suffix]
     return json.dumps({**base, **extra}).encode()
 

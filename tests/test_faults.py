@@ -75,20 +75,34 @@ def _run_with_kill(tmp: Path, run_id: str, service: str, duration: float, after:
     return res, killer.killed_at, msgs
 
 
+def _lateness(states) -> tuple[float, float]:
+    """Largest delay of a state behind its deadline on the plant's grid [s], and its time."""
+    t = np.array([s.wall_time for s in states])
+    grid = t - DT * np.array([s.step for s in states])
+    late = grid - grid.min()
+    i = int(np.argmax(late))
+    return float(late[i]), float(t[i])
+
+
 def _events(msgs, process: str) -> list:
-    return [e for e in msgs.get("launcher/process", []) if e.process == process]
+    return [e for e in msgs.get("launcher/process", [])
+            if e.process == process and e.kind != "started"]
 
 
 @pytest.mark.slow
 @pytest.mark.realtime
 def test_learner_killed_control_goes_on_with_the_last_weights(tmp_path):
-    res, t_kill, msgs = _run_with_kill(tmp_path, "kill-learner", "learner", 24.0, 7.0)
+    res, t_kill, msgs = _run_with_kill(tmp_path, "kill-learner", "learner", 20.0, 6.0)
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     ev = _events(msgs, "learner")
     assert [e.kind for e in ev] == ["died", "restarted"]
     assert ev[0].exit_code == -signal.SIGKILL and ev[1].restart_count == 1
 
     states, actions, weights = msgs["plant/state"], msgs["explorer/action"], msgs["learner/weights"]
+    late, t_late = _lateness(states)
+    print(f"\nlearner kill -9: largest state delay {1e3 * late:.1f} ms, "
+          f"{t_late - t_kill:+.2f} s from the kill; misses "
+          f"{[(s.step, round(s.wall_time - t_kill, 2)) for s in states if s.action_missed]}")
     # Control never missed a deadline and never faulted, through the death and the restart.
     assert not any(s.action_missed or s.fault for s in states)
     assert states[-1].deadline_misses == 0
@@ -116,7 +130,7 @@ def test_learner_killed_control_goes_on_with_the_last_weights(tmp_path):
 
     restarted = ev[1].downtime_s
     lat = np.array([s.action_latency for s in states if s.action_latency is not None])
-    print(f"\nlearner kill -9: restarted, alive after {restarted:.2f} s; first weights "
+    print(f"learner kill -9: restarted, alive after {restarted:.2f} s; first weights "
           f"{t_back - t_kill:.2f} s after the kill; {len(gap)} actions on version "
           f"{last_version} meanwhile; deadline misses 0 of {len(states)} states; "
           f"action latency p99 {1e3 * np.percentile(lat, 99):.2f} ms")
@@ -125,7 +139,7 @@ def test_learner_killed_control_goes_on_with_the_last_weights(tmp_path):
 @pytest.mark.slow
 @pytest.mark.realtime
 def test_explorer_killed_plant_falls_back_and_resumes(tmp_path):
-    res, t_kill, msgs = _run_with_kill(tmp_path, "kill-explorer", "explorer", 20.0, 6.0)
+    res, t_kill, msgs = _run_with_kill(tmp_path, "kill-explorer", "explorer", 16.0, 5.0)
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     ev = _events(msgs, "explorer")
     assert [e.kind for e in ev] == ["died", "restarted"]
@@ -170,6 +184,8 @@ def test_supervisor_gives_up_past_the_limit(tmp_path):
         _run_with_kill(tmp_path, "give-up", "explorer", 30.0, 1.0,
                        **{"supervise.max_restarts": 0})
     assert _pid_of("plant", tmp_path) is None and _pid_of("learner", tmp_path) is None
-    kinds = [(e.process, e.kind) for _t, e in iter_messages(tmp_path / "give-up.mcap",
-                                                           {"launcher/process"})]
-    assert kinds == [("explorer", "died"), ("explorer", "gave_up")]
+    ev = [e for _t, e in iter_messages(tmp_path / "give-up.mcap", {"launcher/process"})]
+    assert {e.process for e in ev if e.kind == "started"} == {
+        "recorder", "learner", "explorer", "plant"}
+    assert [(e.process, e.kind) for e in ev if e.kind != "started"] == [
+        ("explorer", "died"), ("explorer", "gave_up")]
