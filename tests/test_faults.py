@@ -17,6 +17,7 @@ import pytest
 from services.launcher import launch
 from services.profiles import CLEAR
 from services.replay import iter_messages
+from services.store import read_transitions, store_dir_of
 from tests.conftest import launch_config
 
 DT = 0.1
@@ -112,7 +113,9 @@ def test_learner_killed_control_goes_on_with_the_last_weights(tmp_path):
 
     old = [w for w in weights if w.wall_time < t_kill]
     new = [w for w in weights if w.wall_time > t_kill]
-    assert new and new[0].seq == 0  # a new learner (its publisher counts from 0 again)
+    # The restarted learner rebuilt itself from its store and the MCAP (services/store.py):
+    # its weights continue the dead one's sequence and versions instead of starting over.
+    assert new and new[0].seq == old[-1].seq + 1 and new[0].version >= old[-1].version
     t_back = new[0].wall_time
     last_version = old[-1].version
     gap = [a for a in actions if t_kill + 0.2 < a.wall_time < t_back]
@@ -127,6 +130,12 @@ def test_learner_killed_control_goes_on_with_the_last_weights(tmp_path):
     # Once the new learner publishes, the explorer adopts its weights.
     after = [a for a in actions if a.wall_time > t_back + 0.5]
     assert after and after[-1].weights_version in {w.version for w in new}
+
+    # Nothing lost: the learner's database holds every transition the MCAP recorded, once.
+    stored = [m.step for m in read_transitions(store_dir_of(res.recording) / "transitions.jsonl")]
+    recorded = [t.step for t in msgs["explorer/transition"]]
+    assert len(stored) == len(set(stored)), "a transition stored twice"
+    assert set(recorded) <= set(stored), f"lost {sorted(set(recorded) - set(stored))[:10]}"
 
     restarted = ev[1].downtime_s
     lat = np.array([s.action_latency for s in states if s.action_latency is not None])
@@ -152,9 +161,13 @@ def test_explorer_killed_plant_falls_back_and_resumes(tmp_path):
     before_fault = [s for s in states if t_kill < s.wall_time < f.wall_time]
     # The safe action (cart-pole: zero force) over the period in which the fault was found,
     # which starts at most one control period after the kill.
+    # A trial's last state asks for no action and its reset period applies none: a kill just
+    # before one is found in the first period after it that needs an action.
     assert f.force == 0.0 and f.action_missed and f.truncated
-    assert len(before_fault) <= 1
-    fallback = max(0.0, f.wall_time - DT - t_kill)
+    idle = [s for s in before_fault if s.terminal or s.truncated]
+    assert len(before_fault) - len(idle) <= 1, [
+        (s.step, s.trial_step, s.truncated, round(s.wall_time - t_kill, 3)) for s in before_fault]
+    fallback = max(0.0, f.wall_time - DT - (t_kill + DT * len(idle)))
     assert fallback <= DT + PERIOD_TOL
     # Recorded: the trial ends as a fault right there.
     ends = [t for t in msgs["plant/trial"] if t.kind == "end" and t.reason == "fault"]

@@ -16,7 +16,7 @@ import pytest
 from mcap.reader import make_reader
 
 from core.runner import run_lockstep
-from messages import PlantState
+from messages import TOPICS, PlantState
 from services import replay
 from services.bus import Bus
 from services.launcher import _spawn, _stop, launch
@@ -138,7 +138,7 @@ def test_recorder_killed_file_reads_and_recovers(killed_recorder, tmp_path):
     assert not path.read_bytes().endswith(b"\x89MCAP0\r\n")  # unfinished: no footer magic
     out = tmp_path / "clean.mcap"
     r = replay.recover(path, out)
-    assert not r.complete and r.schemas == r.channels == 7 and r.metadata == 1
+    assert not r.complete and r.schemas == r.channels == len(TOPICS) and r.metadata == 1
     with open(out, "rb") as f:  # a finished file: summary, statistics, metadata
         reader = make_reader(f)
         summary = reader.get_summary()
