@@ -143,7 +143,16 @@ class StopConfig(_Strict):
 class ZenohConfig(_Strict):
     host: str = Field("127.0.0.1", description="loopback host of the embedded peer mesh")
     base_port: int = Field(7447, ge=1024, le=65000, description="first of 5 consecutive ports")
-    config_file: str | None = Field(None, description="a Zenoh JSON5 config to use instead")
+    config_file: str | None = Field(
+        None, description="a Zenoh JSON5 config to use instead, for every process"
+    )
+    config_dir: str | None = Field(
+        None, description="a directory of per-process Zenoh configs <process>.json5; a process "
+        "without one falls back to config_file"
+    )
+    configs: dict[Literal["plant", "explorer", "learner", "recorder", "launcher"], str] = Field(
+        default_factory=dict, description="per-process Zenoh config files, before config_dir"
+    )
 
 
 class RunConfig(_Strict):

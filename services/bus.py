@@ -11,8 +11,10 @@ from __future__ import annotations
 import json
 import logging
 import queue
+import re
 import time
 from collections import Counter
+from pathlib import Path
 from typing import TypeVar
 
 import zenoh
@@ -29,11 +31,52 @@ PROCESSES = ("recorder", "learner", "explorer", "plant", "launcher")
 MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are rejected unread
 
 
+def zenoh_config_source(cfg: RunConfig, process: str) -> tuple[str, str] | None:
+    """(config field, file) that gives ``process`` its Zenoh config, or None for the embedded
+    default. Order: ``zenoh.configs.<process>``, then ``<zenoh.config_dir>/<process>.json5``,
+    then ``zenoh.config_file`` (for every process). A config_dir without the process's file and
+    no config_file to fall back on is an error, not a silent embedded default."""
+    z = cfg.zenoh
+    if process in z.configs:
+        return f"zenoh.configs.{process}", z.configs[process]
+    if z.config_dir:
+        path = Path(z.config_dir) / f"{process}.json5"
+        if path.exists() or not z.config_file:
+            return "zenoh.config_dir", str(path)
+    if z.config_file:
+        return "zenoh.config_file", z.config_file
+    return None
+
+
+def check_zenoh_configs(cfg: RunConfig, processes=PROCESSES) -> None:
+    """Every file the processes will use exists and parses; else ConfigError naming the field
+    (one line). Called before any process starts."""
+    from services.profiles import ConfigError
+
+    d = cfg.zenoh.config_dir
+    if d and not Path(d).is_dir():
+        raise ConfigError(f"config field zenoh.config_dir: {d} is not a directory")
+    for process in processes:
+        src = zenoh_config_source(cfg, process)
+        if src is None:
+            continue
+        field, path = src
+        if not Path(path).is_file():
+            raise ConfigError(f"config field {field}: no Zenoh config file {path} ({process})")
+        try:
+            zenoh.Config.from_file(path)
+        except Exception as e:  # zenoh raises ZError with a multi-line message
+            why = re.sub(r" at /\S+", "", " ".join(str(e).split()))[:200]
+            raise ConfigError(f"config field {field}: {path} is not a valid Zenoh config: {why}") \
+                from None
+
+
 def zenoh_config(cfg: RunConfig, process: str) -> zenoh.Config:
-    """The embedded default: peer mode, explicit loopback TCP endpoints, full mesh, no
-    multicast scouting, no router. ``zenoh.config_file`` replaces it entirely."""
-    if cfg.zenoh.config_file:
-        return zenoh.Config.from_file(cfg.zenoh.config_file)
+    """The process's config file (see zenoh_config_source), or the embedded default: peer
+    mode, explicit loopback TCP endpoints, full mesh, no multicast scouting, no router."""
+    src = zenoh_config_source(cfg, process)
+    if src is not None:
+        return zenoh.Config.from_file(src[1])
     z = cfg.zenoh
     mine = PROCESSES.index(process)
     endpoint = [f"tcp/{z.host}:{z.base_port + i}" for i in range(len(PROCESSES))]

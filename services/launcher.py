@@ -19,7 +19,7 @@ from pathlib import Path
 from core.config import RunConfig
 from core.metrics import step_weighted_curve
 from messages import LearnerStats, TrialEvent
-from services.bus import Bus
+from services.bus import Bus, check_zenoh_configs
 from services.recorder import recording_path
 
 ORDER = ("recorder", "learner", "explorer", "plant")
@@ -98,6 +98,7 @@ def _wait_quiet(progress: Progress, trials, stats, run_id: str, quiet_s=0.5, max
 
 
 def launch(cfg: RunConfig, *, quiet: bool = False, plot: bool = True) -> LaunchResult:
+    check_zenoh_configs(cfg)  # a missing or bad Zenoh config file stops us before any process
     rec_dir = Path(cfg.recordings_dir)
     rec_dir.mkdir(parents=True, exist_ok=True)
     config_path = rec_dir / f"{cfg.run_id}.config.json"
