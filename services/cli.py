@@ -69,9 +69,20 @@ def main(argv: list[str] | None = None) -> None:
     q.add_argument("file")
     q.add_argument("-o", "--out")
 
-    p = sub.add_parser("service", help="run one process of a launch (used by the launcher)")
+    p = sub.add_parser("service", help="run one process of a run (the launcher does; so do "
+                       "you, one process per command, to spread a run over hosts)")
     p.add_argument("name", choices=["plant", "explorer", "learner", "recorder"])
-    p.add_argument("--config", required=True)
+    p.add_argument("--config", help="the run's config JSON (as the launcher writes it); "
+                   "without it, the run options below build it")
+    _add_run_args(p)
+    p.add_argument("--run-id", help="run id, the same for every process of the run (required "
+                   "without --config)")
+
+    p = sub.add_parser("router", help="a Zenoh router hosted in Python (no zenohd needed)")
+    p.add_argument("--config", required=True,
+                   help="its JSON5 config, e.g. deploy/zenoh/router.json5")
+    p.add_argument("--listen", nargs="+", metavar="ENDPOINT",
+                   help="listen on these endpoints instead of the file's, e.g. tcp/0.0.0.0:7447")
 
     a = ap.parse_args(argv)
     try:
@@ -108,9 +119,21 @@ def main(argv: list[str] | None = None) -> None:
         elif a.cmd == "service":
             import importlib
 
+            from services.bus import check_zenoh_configs
             from services.runtime import load_run_config
 
-            importlib.import_module(f"services.{a.name}").run(load_run_config(a.config))
+            if a.config is not None:
+                cfg = load_run_config(a.config)
+            elif a.run_id is None:
+                raise ConfigError("service: give --config, or --run-id with the run options")
+            else:
+                cfg = build_config(a.profile, {**_run_overrides(a), "run_id": a.run_id})
+            check_zenoh_configs(cfg, [a.name])
+            importlib.import_module(f"services.{a.name}").run(cfg)
+        elif a.cmd == "router":
+            from services.router import serve
+
+            serve(a.config, a.listen)
     except (ConfigError, FileNotFoundError) as e:
         print(f"irl: error: {e}", file=sys.stderr)
         sys.exit(2)
