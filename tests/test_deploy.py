@@ -66,10 +66,10 @@ def deploy_copy(tmp: Path, port: int, certs: Path | None = None) -> Path:
 
 
 @contextlib.contextmanager
-def router_process(config: Path):
+def router_process(config: Path, cwd: Path | None = None):
     """``irl router --config config`` until the with-block ends."""
     proc = subprocess.Popen([sys.executable, "-m", "services", "router", "--config", str(config)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd)
     try:
         line = proc.stdout.readline()
         assert "listening on" in line, line + proc.stdout.read()
@@ -165,7 +165,7 @@ def test_run_through_a_router_equals_the_embedded_default(tmp_path):
     gives for a seed (one launch fewer here)."""
     port = free_port_block(1)
     z = deploy_copy(tmp_path, port)
-    cfg = launch_config(tmp_path, "viarouter", **{
+    cfg = launch_config(tmp_path, "viarouter", profile="cartpole-rawc", **{
         "stop.trials": 3, "seed": 7, "zenoh.config_file": str(z / "client.json5")})
     assert zenoh_config(cfg, "plant").get_json("mode") == '"client"'
     with router_process(z / "router.json5"):
@@ -175,22 +175,38 @@ def test_run_through_a_router_equals_the_embedded_default(tmp_path):
     assert got == as_tuples([_Msg(t) for t in run_lockstep(cfg, keep_transitions=True).transitions])
 
 
-def test_run_over_tls_with_access_control(tmp_path, certs):
-    """The whole run through the TLS router, each process with its own certificate and config
-    file (config_dir): the access control lets every legitimate message through."""
+def test_the_across_hosts_recipe(tmp_path):
+    """README "Across hosts", on one host: make-certs.sh into the default place, the TLS
+    router with access control, and one `irl service` per process, each with the run options
+    and config_dir (a certificate and config file of its own), run from a directory laid out
+    as the repository (the files' certificate paths are relative to it). The access control
+    lets every legitimate message through: all channels are recorded, the run is the core's."""
     port = free_port_block(1)
-    z = deploy_copy(tmp_path, port, certs)
-    cfg = launch_config(tmp_path, "tls", **{
-        "stop.trials": 2, "seed": 3, "zenoh.config_dir": str(z / "tls")})
-    assert {zenoh_config_source(cfg, p)[1] for p in SERVICES} == {
-        str(z / "tls" / f"{p}.json5") for p in SERVICES}
-    with router_process(z / "tls" / "router.json5"):
-        res = launch(cfg, quiet=True)
-    assert res.exit_codes == SERVICES and res.trials == 2
-    seen = {topic for topic, _m in iter_messages(res.recording)}
-    assert seen == set(TOPICS)  # every channel, the recorder's own meta too
-    got = as_tuples(transitions(res.recording))
-    assert got == as_tuples([_Msg(t) for t in run_lockstep(cfg, keep_transitions=True).transitions])
+    root = tmp_path / "checkout"
+    deploy_copy(root / "deploy", port).rename(root / "deploy" / "zenoh")
+    make_certs(root / CERTS_IN_FILES)
+    run = ["--profile", "cartpole-rawc", "--run-id", "hosts1", "--trials", "2", "--seed", "3",
+           "--recordings", "rec", "--set", "zenoh.config_dir=deploy/zenoh/tls"]
+
+    def service(name):
+        return subprocess.Popen([sys.executable, "-m", "services", "service", name, *run],
+                                cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                text=True)
+
+    with router_process(Path("deploy/zenoh/tls/router.json5"), cwd=root):
+        procs = {p: service(p) for p in ("recorder", "learner", "explorer", "plant")}
+        try:
+            assert procs["plant"].wait(120) == 0, procs["plant"].stderr.read()
+        finally:
+            for p in ("explorer", "learner", "recorder"):  # Ctrl-C on the other host
+                procs[p].terminate()
+                procs[p].wait(30)
+    assert {p: q.returncode for p, q in procs.items()} == SERVICES
+    rec = root / "rec" / "hosts1.mcap"
+    assert {topic for topic, _m in iter_messages(rec)} == set(TOPICS)
+    cfg = build_config("cartpole-rawc", {"run_id": "hosts1", "stop.trials": 2, "seed": 3})
+    assert as_tuples(transitions(rec)) == as_tuples(
+        [_Msg(t) for t in run_lockstep(cfg, keep_transitions=True).transitions])
 
 
 # -- TLS, mutual authentication, access control (sessions in this process) -----------------
@@ -239,7 +255,8 @@ def test_mtls_admits_only_certificates_of_our_ca(tls_router, certs, other_ca):
 def test_access_control_lets_each_process_publish_only_its_own_topics(tls_router):
     d, router = tls_router
     at_router = Collect(router, "irl/**")  # a subscriber on the router's side
-    sessions = {p: open_client(d / f"{p}.json5") for p in ("recorder", "explorer", "plant")}
+    sessions = {p: open_client(d / f"{p}.json5")
+                for p in ("recorder", "explorer", "plant", "launcher")}
     at_recorder = Collect(sessions["recorder"], "irl/**")
     at_explorer = Collect(sessions["explorer"], "irl/a/**")
     time.sleep(0.3)  # subscriptions reach the router
@@ -250,6 +267,8 @@ def test_access_control_lets_each_process_publish_only_its_own_topics(tls_router
     plant.put("irl/a/plant/state", b"{}")
     sessions["explorer"].put("irl/a/explorer/transition", b"{}")  # its own: allowed
     sessions["explorer"].put("irl/a/plant/state", b"forged by the explorer")
+    sessions["launcher"].put("irl/a/plant/trial", b"forged by the launcher")  # it only listens
+    forged.append("irl/a/plant/trial")
     for c in (at_router, at_recorder, at_explorer):
         assert c.wait_for("irl/a/plant/state")
     assert at_recorder.wait_for("irl/a/explorer/transition")
