@@ -157,6 +157,15 @@ def test_missing_or_bad_config_files_stop_before_anything_starts(tmp_path):
          "--recordings", str(tmp_path / "r")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "zenoh.configs.plant" in r.stderr and not (tmp_path / "r").exists()
+    # irl router: its file in router mode, optionally on other endpoints; a peer file refused
+    conf = router_config(str(DEPLOY / "router.json5"), ["tcp/127.0.0.1:7999"])
+    assert conf.get_json("mode") == '"router"'
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7999"]
+    with pytest.raises(ConfigError, match="a router needs"):
+        router_config(str(DEPLOY / "embedded.json5"))
+    r = subprocess.run([sys.executable, "-m", "services", "router", "--config", str(bad)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--config" in r.stderr, r.stderr
 
 
 # -- a router, every process its client ------------------------------------------------------
