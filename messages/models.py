@@ -30,7 +30,10 @@ class PlantState(Header):
     reward: float | None = Field(None, description="r_{t+1}; None at a trial's initial state")
     terminal: bool = Field(False, description="x is not acceptable: the trial ends, no bootstrap")
     truncated: bool = Field(False, description="the trial's random duration ran out")
-    force: float | None = Field(None, description="force applied over the last period")
+    force: float | None = Field(None, description="cart-pole: force applied over the last period")
+    label: Vector | None = Field(
+        None, description="plants with labels (6.4): [L, H] of the last period, (6.19), (6.20)"
+    )
     answered_step: int | None = Field(None, description="step whose action was applied")
     action_missed: bool = Field(False, description="realtime: no action by its deadline")
     action_latency: float | None = Field(
@@ -66,6 +69,12 @@ class TransitionMsg(Header):
     terminal: bool
     truncated: bool
     weights_version: int = Field(ge=0)
+    label: Vector | None = Field(
+        None, description="the labelled family (6.4): [L_t, H_t] stored in place of u_t"
+    )
+    label_logphi: float | None = Field(
+        None, description="the labelled family: ln phi^L(L_t; H_t, theta(x_t)) in place of logphi"
+    )
 
 
 class PolicyWeights(Header):

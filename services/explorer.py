@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from core.algorithms import ALGORITHMS
+from core.algorithms.labelled import make_label_phi
 from core.config import RunConfig
 from core.policy import Decision, make_policy
 from core.runner import build_plant
@@ -49,6 +51,7 @@ def run(cfg: RunConfig) -> None:
 def _loop(cfg: RunConfig, bus: Bus, states, weights, live, stop: StopFlag, log) -> None:
     plant = build_plant(cfg)
     policy = make_policy(cfg, plant)
+    label_phi = make_label_phi(cfg, plant) if ALGORITHMS[cfg.algorithm.name].labelled else None
     rng = np.random.default_rng(derive_seeds(cfg.seed)["explorer"])
     lockstep = cfg.clock == "lockstep"
     version = -1
@@ -113,9 +116,19 @@ def _loop(cfg: RunConfig, bus: Bus, states, weights, live, stop: StopFlag, log) 
         if prev is not None:
             ps, dec, ver = prev
             if s.trial == ps.trial and s.trial_step == ps.trial_step + 1 and not s.action_missed:
-                tr = dict(step=ps.step, trial=ps.trial, x=ps.x, u=dec.u.tolist(), r=s.reward,
+                # The learner's reward adds any theta-dependent term (the lift's r4, 7.3.2)
+                # at the weights that drew u_t, as core/runner.py does.
+                r = policy.learning_reward(s.reward, np.asarray(s.x))
+                tr = dict(step=ps.step, trial=ps.trial, x=ps.x, u=dec.u.tolist(), r=r,
                           x_next=s.x, logphi=dec.logphi, terminal=s.terminal,
                           truncated=s.truncated, weights_version=ver)
+                if label_phi is not None:  # the labelled family (6.4): [L, H] and phi^L
+                    try:
+                        lh, lp = label_phi.stored(s.label, dec.theta)
+                        tr.update(label=lh.tolist(), label_logphi=lp)
+                    except (TypeError, ValueError):
+                        states.reject("state without a valid label")
+                        tr = None
         prev = None
         # Lockstep: the five goes first (the learner works on it while we wait for it).
         # Realtime: the action goes first, the five after it, unless no action is due.

@@ -55,11 +55,16 @@ def run(cfg: RunConfig) -> None:
 
 
 def _to_transition(m: TransitionMsg, algo: Algorithm) -> Transition | None:
+    """The five the algorithm stores; the labelled family (6.4) takes [L, H] and ln phi^L."""
     x, u, xn = np.asarray(m.x), np.asarray(m.u), np.asarray(m.x_next)
     p = algo.plant
     if x.shape != (p.state_dim,) or xn.shape != (p.state_dim,) or u.shape != (p.action_dim,):
         return None
-    return Transition(x, u, m.r, xn, m.logphi, m.terminal, m.trial)
+    if not algo.labelled:
+        return Transition(x, u, m.r, xn, m.logphi, m.terminal, m.trial)
+    if m.label is None or m.label_logphi is None or len(m.label) != algo.db.action_dim:
+        return None
+    return Transition(x, np.asarray(m.label), m.r, xn, m.label_logphi, m.terminal, m.trial)
 
 
 def _loop(cfg: RunConfig, bus: Bus, inbox, stop: StopFlag, log) -> None:

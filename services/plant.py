@@ -5,10 +5,11 @@ Clock modes:
 - ``lockstep``: each step waits for its action; as fast as possible, deterministic.
 - ``realtime``: states go out at absolute deadlines t0 + k dt (no drift). The action answering
   state k must arrive ``action_guard_ms`` before deadline k+1. A late or missing action is a
-  deadline miss: the plant holds the previous period's force (zero at a trial's start), marks
+  deadline miss: the plant holds the previous period's applied action (at a trial's start its
+  safe action; cart-pole: the force, zero at the start), marks
   the next state ``action_missed`` (its transition is not learned from) and counts it.
 
-Control faults. A single deadline miss is not a fault: the previous force is held, as above.
+Control faults. A single deadline miss is not a fault: the previous action is held, as above.
 The explorer is *faulty* when its liveliness token is gone (it died: seen within a few ms, and
 the plant stops waiting for the action at once) or, in realtime, when ``fault_misses`` (3)
 actions in a row missed their deadlines (alive but not answering). Then the plant applies its
@@ -92,7 +93,8 @@ def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log
     if realtime:
         sleep_until(deadline(0))
     publish_state(trial_step=0)
-    trial_step, total, force = 0, 0.0, 0.0
+    trial_step, total = 0, 0.0
+    held = plant.safe_action()  # what a missed action repeats: the last applied one
     in_a_row = 0  # consecutive missed actions
     while not stop():
         # -- the action that answers state `step` -------------------------------------------
@@ -115,14 +117,14 @@ def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log
         missed = act is None
         if missed:
             latency = None
-            u = np.array([force])  # hold the previous force
+            u = held  # hold the previous period's action (as applied)
         else:
             u = np.asarray(act.u, dtype=float)
             if u.shape != (plant.action_dim,) or np.any(np.abs(u) > plant.action_limit):
                 # Out of shape or of any plausible range (the reward's |u - F| term would
                 # carry it into the learner): rejected, counted, and handled as a missed action.
                 actions.reject("action of wrong shape or out of range")
-                missed, u = True, np.array([force])
+                missed, u = True, held
         misses += missed
         in_a_row = in_a_row + 1 if missed else 0
         fault = gone or (realtime and in_a_row >= cfg.fault_misses)
@@ -132,7 +134,9 @@ def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log
                         step, "explorer's token gone" if gone else f"{in_a_row} missed in a row",
                         u.tolist(), trial)
         res = plant.step(u)
-        force = res.info["force"]
+        held = np.asarray(res.info.get("applied", u), dtype=float)
+        label = (np.concatenate([res.info["label"], res.info["label_states"]]).tolist()
+                 if plant.has_labels else None)
         x = res.obs
         step += 1
         trial_step += 1
@@ -140,7 +144,8 @@ def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log
         if realtime:
             sleep_until(deadline(step))
         publish_state(trial_step=trial_step, reward=res.reward, terminal=res.terminated,
-                      truncated=res.truncated or fault, force=force, answered_step=step - 1,
+                      truncated=res.truncated or fault, force=res.info.get("force"),
+                      label=label, answered_step=step - 1,
                       action_missed=missed, action_latency=latency, fault=fault)
         if not (res.terminated or res.truncated or fault):
             continue
@@ -165,7 +170,8 @@ def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log
                 step = max(step, int((time.monotonic() - t0) / dt))
         x, _ = plant.reset()
         step += 1  # the reset takes a control period of its own
-        trial_step, total, force = 0, 0.0, 0.0
+        trial_step, total = 0, 0.0
+        held = plant.safe_action()
         bus.publish("plant/trial", step * dt, kind="start", trial=trial)
         if realtime:
             sleep_until(deadline(step))

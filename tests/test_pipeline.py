@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ from mcap.reader import make_reader
 from core.runner import run_lockstep
 from messages import TOPICS, topic_of
 from services.launcher import launch
+from services.profiles import CLEAR
 from services.replay import iter_messages
 from tests.conftest import launch_config
 
@@ -138,3 +141,33 @@ def test_an_unfinished_recording_still_reads(lockstep_recording, tmp_path):
     full = replay.load(res.recording)
     assert 0 < sum(rec.counts.values()) < sum(full.counts.values())
     assert rec.config["seed"] == 7 and rec.trials == full.trials[: len(rec.trials)]
+
+
+def _stored(m):
+    """A recorded transition as the learner stores it: the labelled family keeps [L, H] and
+    ln phi^L in place of u and ln phi (6.4)."""
+    if m.label is None:
+        return m
+    return SimpleNamespace(x=m.x, u=m.label, r=m.r, x_next=m.x_next, logphi=m.label_logphi,
+                           terminal=m.terminal, trial=m.trial)
+
+
+NEW_PLANT_PROFILES = sorted(p.stem for p in Path("deploy/profiles").glob("*.toml")
+                            if p.stem.startswith(("lift-", "mimo-")))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("profile", NEW_PLANT_PROFILES)
+def test_every_algorithm_runs_on_the_new_plants_through_the_four_processes(profile, tmp_path):
+    """The lift (hierarchical PD control inside the plant, labels) and MIMO, every algorithm:
+    the four processes give exactly the in-process run's transitions."""
+    cfg = launch_config(tmp_path, "newp", profile=profile,
+                        **{"stop.trials": 2, "stop.average": CLEAR, "seed": 5})
+    res = launch(cfg, quiet=True)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    recorded = transitions(res.recording)
+    assert len(recorded) > 0
+    assert all((m.label is not None) == profile.startswith(("lift-il", "lift-sil"))
+               for m in recorded)
+    got = as_tuples([_stored(m) for m in recorded])
+    assert got == as_tuples([_Msg(t) for t in run_lockstep(cfg, keep_transitions=True).transitions])

@@ -50,11 +50,16 @@ class LabelPhi:
         raise TypeError("phi^L is a density of labels: actions are drawn from phi")
 
     def five(self, info: dict, theta: np.ndarray) -> tuple[np.ndarray, float]:
-        """The stored [L_t, H_t] of a step (from the plant's info) and ln phi^L_t at the theta
-        the action was drawn with. Rounded to the database's float32 first, so that at an
-        unchanged theta the internal loop sees a density ratio of exactly 1."""
-        lh = np.concatenate([info["label"], info["label_states"]]).astype(np.float32)
-        lh = lh.astype(np.float64)
+        """The stored [L_t, H_t] of a step (from the plant's info) and ln phi^L_t."""
+        return self.stored(np.concatenate([info["label"], info["label_states"]]), theta)
+
+    def stored(self, lh, theta: np.ndarray) -> tuple[np.ndarray, float]:
+        """[L_t, H_t] as D stores it and ln phi^L_t at the theta the action was drawn with.
+        Rounded to the database's float32 first, so that at an unchanged theta the internal
+        loop sees a density ratio of exactly 1."""
+        lh = np.asarray(lh, dtype=np.float64).astype(np.float32).astype(np.float64)
+        if lh.shape != (self.u_dim,):
+            raise ValueError(f"a label [L, H] has {self.u_dim} numbers, got shape {lh.shape}")
         t = torch.as_tensor(np.asarray(theta, dtype=np.float64)[None])
         return lh, float(self.log_prob(torch.as_tensor(lh[None]), t)[0])
 

@@ -1,7 +1,9 @@
 """The plant interface shared by the plant service, the tests and third-party RL code.
 
 It follows gymnasium's conventions: ``reset(seed=...) -> (obs, info)`` and
-``step(action) -> (obs, reward, terminated, truncated, info)``. ``terminated`` means the new
+``step(action) -> (obs, reward, terminated, truncated, info)``; ``info["applied"]``, when
+present, is the action as it acted (e.g. clipped), which the plant service repeats when the
+next action is late. ``terminated`` means the new
 state is not acceptable (the thesis's terminal event, no bootstrapping); ``truncated`` means the
 trial's random duration ran out (bootstrap from the next state's value).
 """

@@ -145,7 +145,9 @@ class CartPoleSwingUp(Plant):
         self.steps_left -= 1
         reward, terminated = self.reward(u, F, self.state)
         truncated = not terminated and self.steps_left <= 0
-        return StepResult(self.state.copy(), reward, terminated, truncated, {"force": F})
+        # "applied": the action as it acted (the clipped force), what a missed action repeats.
+        return StepResult(self.state.copy(), reward, terminated, truncated,
+                          {"force": F, "applied": np.array([F])})
 
     def reward(self, u: float, F: float, s: np.ndarray) -> tuple[float, bool]:
         """Reinforcement of 7.2.2, measured at the new state; returns (r, not acceptable)."""

@@ -182,7 +182,8 @@ class NarendraMIMO(Plant):
         self.t += 1
         self.k = self.k + self._xi()  # k_{t+2} for x_{t+1}
         truncated = self.t >= self.p.trial_steps
-        info = {"u_applied": applied, "a": a, "reference": target, "k": self.k.copy()}
+        info = {"u_applied": applied, "applied": applied, "a": a, "reference": target,
+                "k": self.k.copy()}
         return StepResult(self._obs(), r, False, truncated, info)
 
     def reward(self, u: np.ndarray, z_next: np.ndarray, target: np.ndarray) -> float:
