@@ -1,18 +1,22 @@
 """The four-process pipeline over Zenoh: lockstep throughput and realtime latency / jitter.
 
     python -m benchmarks.pipeline lockstep [--trials 20]
-    python -m benchmarks.pipeline realtime [--seconds 60]
+    python -m benchmarks.pipeline realtime [--seconds 60] [--hogs 2]
 
 lockstep: plant steps per second of plant, explorer, learner and recorder together, for RAWC
 (one update per step: the bus's cost) and IRAWC (Table 7.4 intensity); plus MCAP bytes per step.
 realtime: the latency from publishing a state to its action's arrival at the plant (p50, p99)
 and the control period's jitter while the learner is kept busy (n1, n_inf so large the internal
-loop never catches up), all read from the recording.
+loop never catches up), all read from the recording. ``--hogs N`` runs N CPU-burning
+processes (busy loops at the default priority) beside the run for its whole length.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
 import tempfile
 
 import numpy as np
@@ -41,20 +45,28 @@ def lockstep(trials: int) -> None:
               f"steps/s; MCAP {size / len(st):6.0f} bytes per step")
 
 
-def realtime(seconds: float) -> None:
+def realtime(seconds: float, hogs: int = 0) -> None:
     tmp = tempfile.mkdtemp()
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
     cfg = build_config("cartpole-irawc", {
         "run_id": "bench-rt", "recordings_dir": tmp, "clock": "realtime",
         "stop.duration_s": seconds, "stop.trials": CLEAR, "stop.average": CLEAR,
         "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
         "zenoh.base_port": free_port_block()})
-    res = launch(cfg, quiet=True)
+    try:
+        res = launch(cfg, quiet=True)
+    finally:
+        load = os.getloadavg()
+        for b in burners:
+            b.kill()
     st = _states(res.recording)
     t = np.array([s.wall_time for s in st])
     period = np.diff(t) * 1e3
     dev = np.abs(period - 100.0)
     lat = np.array([s.action_latency for s in st if s.action_latency is not None]) * 1e3
-    print(f"{len(st)} states over {t[-1] - t[0]:.1f} s; deadline misses {st[-1].deadline_misses}")
+    faults = sum(s.fault for s in st)
+    print(f"{len(st)} states over {t[-1] - t[0]:.1f} s; deadline misses {st[-1].deadline_misses}; "
+          f"faults {faults}; {hogs} CPU hogs; load average at the end {load[0]:.1f} {load[1]:.1f}")
     print(f"period: mean {period.mean():.4f} ms, |period - 100 ms| p50 {np.median(dev):.3f} "
           f"p99 {np.percentile(dev, 99):.3f} max {dev.max():.3f} ms")
     print(f"state -> action latency: p50 {np.median(lat):.2f} ms, p99 "
@@ -66,8 +78,9 @@ def main() -> None:
     ap.add_argument("mode", choices=["lockstep", "realtime"])
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside the run")
     a = ap.parse_args()
-    lockstep(a.trials) if a.mode == "lockstep" else realtime(a.seconds)
+    lockstep(a.trials) if a.mode == "lockstep" else realtime(a.seconds, a.hogs)
 
 
 if __name__ == "__main__":

@@ -28,7 +28,8 @@ def train_many(cfgs: list[RunConfig], out_dir: str | Path, jobs: int = 1) -> lis
 
 def train(cfg: RunConfig, out_dir: str | Path, duration_s: float | None = None) -> Path:
     """One lockstep run; stops at cfg.stop (trials / average) or after ``duration_s`` of wall
-    time (default: cfg.stop.duration_s), always writing its JSON and PNG."""
+    time (default: cfg.stop.duration_s), always writing its JSON (trials), its final weights
+    (``.weights.json``) and PNG."""
     import torch
 
     torch.set_num_threads(1)
@@ -59,8 +60,13 @@ def train(cfg: RunConfig, out_dir: str | Path, duration_s: float | None = None) 
             last_save = now
         return limit is not None and now - t0 >= limit
 
-    run_lockstep(cfg, on_trial=on_trial)
+    res = run_lockstep(cfg, on_trial=on_trial)
     save()
+    # The learned weights, for evaluation (e.g. MIMO's robustness, 7.4.3) or a new run.
+    stem.with_suffix(".weights.json").write_text(json.dumps({
+        "config": cfg.model_dump(mode="json"), "trials": len(rows),
+        "actor": res.algorithm.actor.get_flat().tolist(),
+        "critic": res.algorithm.critic.get_flat().tolist()}))
     _plot(stem, cfg, rows)
     return stem.with_suffix(".json")
 
