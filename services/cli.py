@@ -74,6 +74,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--threshold", type=float,
                    help="average reinforcement to reach (default: the plant's, e.g. 0.75)")
 
+    p = sub.add_parser("evaluate", help="evaluate learned weights (irl train's .weights.json)")
+    p.add_argument("what", choices=["mimo-robustness"])
+    p.add_argument("weights", nargs="+", help=".weights.json files of MIMO runs")
+    p.add_argument("--plants", type=int, default=30, help="random plants per mismatch level")
+
     p = sub.add_parser("replay", help="read a recording")
     rs = p.add_subparsers(dest="replay_cmd", required=True)
     q = rs.add_parser("summary", help="config, channels, message counts, trials")
@@ -156,6 +161,10 @@ def main(argv: list[str] | None = None) -> None:
             from services.results import report
 
             print(report(a.runs, a.plot, threshold=a.threshold, first=a.first))
+        elif a.cmd == "evaluate":
+            from services.evaluate import mimo_robustness
+
+            print(mimo_robustness(a.weights, plants=a.plants))
         elif a.cmd == "replay":
             from services import replay
 
