@@ -45,14 +45,14 @@ def lockstep(trials: int) -> None:
               f"steps/s; MCAP {size / len(st):6.0f} bytes per step")
 
 
-def realtime(seconds: float, hogs: int = 0) -> None:
+def realtime(seconds: float, hogs: int = 0, qos: bool = True) -> None:
     tmp = tempfile.mkdtemp()
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
     cfg = build_config("cartpole-irawc", {
         "run_id": "bench-rt", "recordings_dir": tmp, "clock": "realtime",
         "stop.duration_s": seconds, "stop.trials": CLEAR, "stop.average": CLEAR,
         "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
-        "zenoh.base_port": free_port_block()})
+        "zenoh.base_port": free_port_block(), "zenoh.control_qos": qos})
     try:
         res = launch(cfg, quiet=True)
     finally:
@@ -66,7 +66,8 @@ def realtime(seconds: float, hogs: int = 0) -> None:
     lat = np.array([s.action_latency for s in st if s.action_latency is not None]) * 1e3
     faults = sum(s.fault for s in st)
     print(f"{len(st)} states over {t[-1] - t[0]:.1f} s; deadline misses {st[-1].deadline_misses}; "
-          f"faults {faults}; {hogs} CPU hogs; load average at the end {load[0]:.1f} {load[1]:.1f}")
+          f"faults {faults}; {hogs} CPU hogs; control QoS {'on' if qos else 'off'}; "
+          f"load average at the end {load[0]:.1f} {load[1]:.1f}")
     print(f"period: mean {period.mean():.4f} ms, |period - 100 ms| p50 {np.median(dev):.3f} "
           f"p99 {np.percentile(dev, 99):.3f} max {dev.max():.3f} ms")
     print(f"state -> action latency: p50 {np.median(lat):.2f} ms, p99 "
@@ -79,8 +80,10 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside the run")
+    ap.add_argument("--no-qos", action="store_true",
+                    help="states and actions without Zenoh REAL_TIME priority and express")
     a = ap.parse_args()
-    lockstep(a.trials) if a.mode == "lockstep" else realtime(a.seconds, a.hogs)
+    lockstep(a.trials) if a.mode == "lockstep" else realtime(a.seconds, a.hogs, not a.no_qos)
 
 
 if __name__ == "__main__":

@@ -168,6 +168,10 @@ class ZenohConfig(_Strict):
     configs: dict[Literal["plant", "explorer", "learner", "recorder", "launcher"], str] = Field(
         default_factory=dict, description="per-process Zenoh config files, before config_dir"
     )
+    control_qos: bool = Field(
+        True, description="states and actions at Zenoh priority REAL_TIME, express (no "
+        "batching); off: DATA priority, batched, as every other topic"
+    )
 
 
 class PersistConfig(_Strict):

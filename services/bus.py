@@ -229,7 +229,7 @@ class Bus:
     def put(self, suffix: str, payload: bytes) -> None:
         pub = self._pubs.get(suffix)
         if pub is None:
-            realtime = suffix in ("plant/state", "explorer/action")
+            realtime = self.cfg.zenoh.control_qos and suffix in ("plant/state", "explorer/action")
             pub = self.session.declare_publisher(
                 key(self.run_id, suffix),
                 congestion_control=zenoh.CongestionControl.BLOCK,
