@@ -16,6 +16,8 @@ rebuilt one at what it rebuilt); in lockstep the count of transitions it is owed
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from core.algorithms import ALGORITHMS
@@ -76,18 +78,23 @@ def _loop(cfg: RunConfig, bus: Bus, states, weights, live, stop: StopFlag, log) 
 
     def take_weights(wait: bool) -> None:
         """Adopt the newest valid weights; with ``wait``, until version >= transitions sent."""
+        asked = 0.0  # when we last asked the learner's queryable
         while not stop():
             behind = wait and version < sent
             msg = weights.get(PolicyWeights, cfg.run_id, timeout=0.2 if behind else 0)
-            if msg is None:
-                if not behind:
-                    return
-                watch_learner()
-                raw = bus.get_latest("learner/weights", 0.5) if version < 0 else None
+            if msg is not None:
+                adopt(msg)
+                # A stream of rejected weights must not keep us from asking the learner.
+                if not behind or time.monotonic() - asked < 0.5:
+                    continue
+            elif not behind:
+                return
+            watch_learner()
+            if version < 0:  # (re)started after the learner published: ask it
+                asked = time.monotonic()
+                raw = bus.get_latest("learner/weights", 0.5)
                 if raw and (latest := weights.decode(raw, PolicyWeights, cfg.run_id)):
-                    adopt(latest)  # (re)started after the learner published
-                continue
-            adopt(msg)
+                    adopt(latest)
 
     def watch_learner() -> None:
         nonlocal new_learner

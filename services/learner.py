@@ -222,6 +222,9 @@ def _learn(cfg: RunConfig, bus: Bus, inbox, stop: StopFlag, log, store: LearnerS
                     pending = False
                     maybe_checkpoint()
             continue
+        if _to_transition(msg, algo) is None:  # before it can open a gap in the sequence
+            inbox.reject("transition of wrong shape")
+            continue
         if msg.step in steps:  # had it already (the store, the MCAP, or sent twice)
             last_seq = max(last_seq, msg.seq)
             continue

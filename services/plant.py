@@ -105,6 +105,13 @@ def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log
             msg = actions.get(Action, cfg.run_id,
                               timeout=max(0.0, min(POLL_S, limit - time.monotonic())))
             if msg is not None and msg.step == step:
+                u = np.asarray(msg.u, dtype=float)
+                if u.shape != (plant.action_dim,) or np.any(np.abs(u) > plant.action_limit):
+                    # Out of shape or of any plausible range (the reward's |u - F| term would
+                    # carry it into the learner): rejected and counted; a valid answer may
+                    # still come before the deadline.
+                    actions.reject("action of wrong shape or out of range")
+                    continue
                 act = msg
                 latency = time.monotonic() - sent_at
             elif not live.is_alive("explorer"):
@@ -120,11 +127,6 @@ def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log
             u = held  # hold the previous period's action (as applied)
         else:
             u = np.asarray(act.u, dtype=float)
-            if u.shape != (plant.action_dim,) or np.any(np.abs(u) > plant.action_limit):
-                # Out of shape or of any plausible range (the reward's |u - F| term would
-                # carry it into the learner): rejected, counted, and handled as a missed action.
-                actions.reject("action of wrong shape or out of range")
-                missed, u = True, held
         misses += missed
         in_a_row = in_a_row + 1 if missed else 0
         fault = gone or (realtime and in_a_row >= cfg.fault_misses)

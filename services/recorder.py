@@ -18,11 +18,12 @@ from mcap.writer import CompressionType, Writer
 
 from core.config import RunConfig
 from core.seeding import derive_seeds
-from messages import TOPICS, key
+from messages import TOPICS, key, topic_of
 from services.bus import Bus
 from services.runtime import StopFlag, setup_logging
 
 FLUSH_PERIOD_S = 0.5
+DRAIN_MAX_S = 2.0  # after the stop request, record what is still in flight for at most this
 
 
 def recording_path(cfg: RunConfig) -> Path:
@@ -104,28 +105,32 @@ def run(cfg: RunConfig) -> None:
     bus.publish("recorder/meta", 0.0, config=cfg.model_dump(mode="json"), seeds=seeds,
                 versions=versions())
     log.info("recording to %s", path)
-    quiet_since = None
+    last_valid = time.monotonic()  # a flood of rejected messages does not keep us draining
+    stopping = 0.0
     try:
         while True:
             item = inbox.get_raw(timeout=0.1)
+            if rec.count and time.monotonic() - rec.last_flush >= FLUSH_PERIOD_S:
+                rec.flush()
+            # drain: stop once no valid message has come for a moment, or after at most
+            # DRAIN_MAX_S (a foreign publisher that never stops must not keep us open)
+            if stop():
+                stopping = stopping or time.monotonic()
+                if time.monotonic() - last_valid > 0.3 or time.monotonic() - stopping > DRAIN_MAX_S:
+                    break
             if item is None:
-                if rec.count and time.monotonic() - rec.last_flush >= FLUSH_PERIOD_S:
-                    rec.flush()
-                if stop():  # drain: stop once the bus has been quiet for a moment
-                    quiet_since = quiet_since or time.monotonic()
-                    if time.monotonic() - quiet_since > 0.3:
-                        break
                 continue
-            quiet_since = None
             k, payload = item
             if k not in rec.channels:  # a topic of ours, but not of this run's key layout
                 inbox.reject(f"unknown topic {k}")
                 continue
-            try:
-                publish_ns = int(json.loads(payload)["wall_time"] * 1e9)
-            except (ValueError, KeyError, TypeError):
-                publish_ns = time.time_ns()  # stored anyway: the record keeps what was sent
-            rec.write(k, payload, publish_ns)
+            # Only valid messages of this run are recorded (the learner rebuilds from the
+            # file, viewers read it): the bytes as they travelled, under their schema.
+            msg = inbox.decode(payload, topic_of(k).model, cfg.run_id)
+            if msg is None:
+                continue
+            rec.write(k, payload, int(msg.wall_time * 1e9))
+            last_valid = time.monotonic()
     finally:
         rec.finish()
         bus.close()

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
+from pydantic import ValidationError
 
 from core.metrics import step_weighted_curve, trials_to_threshold
 from messages import TrialEvent, topic_of
@@ -59,7 +60,10 @@ def iter_messages(path: Path, topics: set[str] | None = None):
             t = topic_of(channel.topic)
             if t is None or (topics is not None and t.suffix not in topics):
                 continue
-            yield t.suffix, t.model.model_validate_json(message.data)
+            try:
+                yield t.suffix, t.model.model_validate_json(message.data)
+            except ValidationError:  # not a message of ours (the recorder validates: none)
+                continue
 
 
 def load(path: str | Path) -> Recording:

@@ -3,6 +3,7 @@ rejection is counted, and NaN or infinite values never get through."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 
 from hypothesis import given, settings
@@ -121,3 +122,102 @@ def test_rejections_are_logged_once_then_rate_limited(caplog, monkeypatch):
     assert len(lines) == 2, lines
     assert "500 more" in lines[1] and "501 in all" in lines[1]
     assert inbox.rejected["oversized"] == 501
+
+
+def test_a_run_under_a_flood_of_bad_messages_is_unchanged(tmp_path):
+    """A foreign session on the run's mesh floods every subscriber with invalid messages of the
+    right schema: NaN and wrong-shape weights (with a version that would win), out-of-range and
+    wrong-shape actions for the current steps, wrong-shape states and transitions, another
+    schema version. The lockstep run still gives exactly the in-process run's
+    transitions (so the plant applied only the explorer's actions), and the learner stored
+    nothing else: nothing reached the plant, the policy or the database; every process goes on
+    and logs what it rejected."""
+    import threading
+
+    import zenoh
+
+    from core.runner import run_lockstep
+    from services.bus import PROCESSES
+    from services.launcher import launch
+    from services.store import read_transitions, store_dir_of
+    from tests.conftest import launch_config
+    from tests.test_pipeline import _Msg, as_tuples
+
+    cfg = launch_config(tmp_path, "flood", profile="cartpole-rawc",
+                        **{"stop.trials": 3, "seed": 2})
+    z = cfg.zenoh
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps(
+        [f"tcp/{z.host}:{z.base_port + i}" for i in range(len(PROCESSES))]))
+    conf.insert_json5("listen/endpoints", "[]")
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 500}')
+    stop = threading.Event()
+    sent = [0]
+
+    def flood() -> None:
+        s = zenoh.open(conf)
+        enc = {k: zenoh.Encoding.APPLICATION_JSON.with_schema(t.schema) for k, t in TOPICS.items()}
+        head = {"run_id": cfg.run_id, "seq": 0, "plant_time": 0.0, "wall_time": 1.7e9}
+        bad = [
+            ("learner/weights", {**head, "version": 10**9, "algorithm": "rawc", "n_params": 2,
+                                 "weights": [0.0, 1.0]}),  # wrong shape for the actor
+            ("learner/weights", valid("learner/weights").replace(b"-0.2", b"NaN")),
+            ("explorer/transition", {**head, "step": 10**6, "trial": 0, "x": [0.0], "u": [1.0],
+                                     "r": 0.0, "x_next": [0.0], "logphi": 0.0,
+                                     "terminal": False, "truncated": False,
+                                     "weights_version": 0}),
+            ("plant/state", {**head, "step": 0, "trial": 0, "trial_step": 0, "x": [0.0]}),
+            ("plant/state", b"\xff\xfe not json"),
+        ]
+        latest = [0]  # the plant's newest step, so that forged actions race the real ones
+
+        def on_state(sample) -> None:
+            with contextlib.suppress(ValueError, KeyError, TypeError):
+                latest[0] = json.loads(sample.payload.to_bytes())["step"]
+
+        sub = s.declare_subscriber(f"irl/{cfg.run_id}/plant/state", on_state)
+        try:
+            while not stop.is_set():
+                k = latest[0]
+                for step in range(k, k + 3):  # actions for the steps about to be answered
+                    for u in ([1e9], [0.0, 0.0], [float("inf")]):
+                        body = {**head, "step": step, "u": u, "theta": [0.0], "logphi": 0.0,
+                                "weights_version": 0}
+                        payload = json.dumps(body).encode()
+                        s.put(f"irl/{cfg.run_id}/explorer/action", payload,
+                              encoding=enc["explorer/action"])
+                        sent[0] += 1
+                for suffix, body in bad:
+                    payload = body if isinstance(body, bytes) else json.dumps(body).encode()
+                    s.put(f"irl/{cfg.run_id}/{suffix}", payload, encoding=enc[suffix])
+                    s.put(f"irl/{cfg.run_id}/{suffix}", payload,
+                          encoding=zenoh.Encoding.APPLICATION_JSON.with_schema("irl.X/99"))
+                    sent[0] += 2
+                time.sleep(0.002)
+        finally:
+            sub.undeclare()
+            s.close()
+
+    import time
+
+    t = threading.Thread(target=flood, daemon=True)
+    t.start()
+    try:
+        res = launch(cfg, quiet=True)
+    finally:
+        stop.set()
+        t.join(5)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    assert sent[0] > 1000
+    # What the learner stored (not the recording: the recorder keeps every message that is
+    # valid by its schema, the forged ones too; the access-control config keeps them off)
+    stored = read_transitions(store_dir_of(res.recording) / "transitions.jsonl")
+    assert as_tuples(stored) == as_tuples(
+        [_Msg(t) for t in run_lockstep(cfg, keep_transitions=True).transitions])
+    log = (tmp_path / "flood.log").read_text()
+    for kind in ("action of wrong shape or out of range", "unknown schema or version",
+                 "weights: ", "invalid PolicyWeights", "state of wrong shape",
+                 "transition of wrong shape"):
+        assert kind in log, kind
