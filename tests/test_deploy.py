@@ -212,7 +212,9 @@ def test_the_across_hosts_recipe(tmp_path):
                 procs[p].wait(30)
     assert {p: q.returncode for p, q in procs.items()} == SERVICES
     rec = root / "rec" / "hosts1.mcap"
-    assert {topic for topic, _m in iter_messages(rec)} == set(TOPICS)
+    # every channel but the launcher's (no launcher here: one process per command)
+    recorded = {topic for topic, _m in iter_messages(rec)}
+    assert recorded == {t for t in TOPICS if not t.startswith("launcher/")}
     cfg = build_config("cartpole-rawc", {"run_id": "hosts1", "stop.trials": 2, "seed": 3})
     assert as_tuples(transitions(rec)) == as_tuples(
         [_Msg(t) for t in run_lockstep(cfg, keep_transitions=True).transitions])
@@ -338,7 +340,7 @@ def test_two_runs_on_one_bus_stay_apart(tmp_path):
         stray = Inbox()
         payload = PlantState(run_id="runB", seq=0, plant_time=0.0, wall_time=0.0,
                              **fields).model_dump_json().encode()
-        stray.q.put(("irl/runA/plant/state", payload))
+        stray.q.put(("irl/runA/plant/state", payload, TOPICS["plant/state"].encoding))
         assert stray.get(PlantState, "runA", timeout=0) is None
         assert stray.rejected["wrong run id"] == 1
     finally:
