@@ -59,6 +59,7 @@ def realtime(seconds: float, hogs: int = 0, qos: bool = True) -> None:
         load = os.getloadavg()
         for b in burners:
             b.kill()
+            b.wait()
     st = _states(res.recording)
     t = np.array([s.wall_time for s in st])
     period = np.diff(t) * 1e3

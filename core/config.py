@@ -15,9 +15,6 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-PLANT_NAMES = ("cartpole", "weightlifting", "mimo")
-
-
 class PlantConfig(_Strict):
     """Which plant, and any of its parameters (the fields of its params dataclass:
     core/plants/cartpole.CartPoleParams, weightlifting.WeightliftingParams, mimo.MIMOParams)."""
@@ -26,6 +23,15 @@ class PlantConfig(_Strict):
     params: dict[str, Any] = Field(
         default_factory=dict, description="plant parameters, e.g. {substeps = 50} (cartpole)"
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _migrate(cls, data: Any) -> Any:
+        """Configs recorded before ``params``: the cart-pole's ``substeps`` moves into it."""
+        if isinstance(data, dict) and "substeps" in data:
+            data = dict(data)
+            data["params"] = {"substeps": data.pop("substeps"), **data.get("params", {})}
+        return data
 
     @model_validator(mode="after")
     def _params(self) -> PlantConfig:
@@ -88,6 +94,9 @@ class DistributionConfig(_Strict):
     def params(self) -> dict[str, Any]:
         """The keyword parameters of ``make_distribution`` for this kind."""
         return {p: getattr(self, p) for p in _DIST_PARAMS[self.kind]}
+
+
+LABELLED = ("ilrawc", "ilrawc_lambda", "silrawc", "silrawc_lambda")  # section 6.4
 
 
 class AlgorithmConfig(_Strict):
@@ -225,3 +234,19 @@ class RunConfig(_Strict):
         3, ge=1, description="realtime: this many missed actions in a row are a control fault"
     )
     supervise: SuperviseConfig = SuperviseConfig()
+
+    @model_validator(mode="after")
+    def _fits(self) -> RunConfig:
+        """The labelled family (6.4) needs a plant that reports labels and phi = N(theta,
+        sigma^2 I): checked here, before any process starts."""
+        if self.algorithm.name in LABELLED:
+            from core.plants import PLANTS
+
+            if not PLANTS[self.plant.name][0].has_labels:
+                raise ValueError(f"algorithm {self.algorithm.name!r} needs a plant that reports "
+                                 f"labels (6.4), e.g. weightlifting; {self.plant.name!r} does not")
+            d = self.distribution
+            if d.kind != "normal" or isinstance(d.variance, list):
+                raise ValueError(f"algorithm {self.algorithm.name!r} needs distribution.kind "
+                                 "'normal' with one variance (phi = N(theta, sigma^2 I))")
+        return self

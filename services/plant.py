@@ -16,7 +16,7 @@ actions in a row missed their deadlines (alive but not answering). Then the plan
 documented safe action ``Plant.safe_action()`` (cart-pole: zero force) over the period in which
 the fault is found, so it falls back within one control period of the explorer's death;
 publishes that period's state with ``fault`` (and ``truncated``, so nothing answers or learns
-from it) set, ends the trial with reason ``"fault"``, and keeps the safe action applied (the
+from it) set, ends the trial with reason ``"fault"``, and parks (the
 simulation is parked, no states published) until the explorer's token is there again; the
 explorer declares it only once it holds weights. Then a new trial starts at the next deadline
 of the same grid (step ids skip the parked periods).
@@ -28,6 +28,8 @@ import time
 
 import numpy as np
 
+from core.algorithms import ALGORITHMS
+from core.algorithms.labelled import label_of
 from core.config import RunConfig
 from core.runner import build_plant
 from core.seeding import derive_seeds
@@ -61,6 +63,7 @@ POLL_S = 0.01  # the longest the plant waits for an action before looking at the
 
 def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log) -> None:
     plant = build_plant(cfg)
+    labelled = ALGORITHMS[cfg.algorithm.name].labelled  # states carry [L, H] only for them
     realtime = cfg.clock == "realtime"
     dt = plant.dt
     guard = cfg.action_guard_ms / 1000.0
@@ -100,24 +103,24 @@ def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log
         # -- the action that answers state `step` -------------------------------------------
         act: Action | None = None
         gone = False  # the explorer's liveliness token has gone
+        limit = deadline(step + 1) - guard if realtime else float("inf")
         while act is None and not stop():
-            limit = deadline(step + 1) - guard if realtime else time.monotonic() + 0.2
             msg = actions.get(Action, cfg.run_id,
                               timeout=max(0.0, min(POLL_S, limit - time.monotonic())))
             if msg is not None and msg.step == step:
                 u = np.asarray(msg.u, dtype=float)
-                if u.shape != (plant.action_dim,) or np.any(np.abs(u) > plant.action_limit):
-                    # Out of shape or of any plausible range (the reward's |u - F| term would
-                    # carry it into the learner): rejected and counted; a valid answer may
-                    # still come before the deadline.
-                    actions.reject("action of wrong shape or out of range")
-                    continue
-                act = msg
-                latency = time.monotonic() - sent_at
-            elif not live.is_alive("explorer"):
+                if u.shape == (plant.action_dim,) and np.all(np.abs(u) <= plant.action_limit):
+                    act = msg
+                    latency = time.monotonic() - sent_at
+                    break
+                # Out of shape or of any plausible range (the reward's |u - F| term would
+                # carry it into the learner): rejected and counted; a valid answer may still
+                # come before the deadline.
+                actions.reject("action of wrong shape or out of range")
+            if not live.is_alive("explorer"):
                 gone = True
                 break
-            elif realtime and time.monotonic() >= limit:
+            if time.monotonic() >= limit:
                 break
         if stop():
             break
@@ -137,8 +140,7 @@ def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log
                         u.tolist(), trial)
         res = plant.step(u)
         held = np.asarray(res.info.get("applied", u), dtype=float)
-        label = (np.concatenate([res.info["label"], res.info["label_states"]]).tolist()
-                 if plant.has_labels else None)
+        label = label_of(res.info).tolist() if labelled else None
         x = res.obs
         step += 1
         trial_step += 1
@@ -172,7 +174,7 @@ def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log
                 step = max(step, int((time.monotonic() - t0) / dt))
         x, _ = plant.reset()
         step += 1  # the reset takes a control period of its own
-        trial_step, total = 0, 0.0
+        trial_step, total, in_a_row = 0, 0.0, 0  # misses in a row count within a trial
         held = plant.safe_action()
         bus.publish("plant/trial", step * dt, kind="start", trial=trial)
         if realtime:

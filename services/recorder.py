@@ -110,27 +110,26 @@ def run(cfg: RunConfig) -> None:
     try:
         while True:
             item = inbox.get_raw(timeout=0.1)
+            if item is not None:
+                k, payload = item
+                if k not in rec.channels:  # a topic of ours, but not of this run's key layout
+                    inbox.reject(f"unknown topic {k}")
+                # Only valid messages of this run are recorded (the learner rebuilds from the
+                # file, viewers read it): the bytes as they travelled, under their schema.
+                elif (msg := inbox.decode(payload, topic_of(k).model, cfg.run_id)) is not None:
+                    rec.write(k, payload, int(msg.wall_time * 1e9))
+                    last_valid = time.monotonic()
             if rec.count and time.monotonic() - rec.last_flush >= FLUSH_PERIOD_S:
                 rec.flush()
-            # drain: stop once no valid message has come for a moment, or after at most
-            # DRAIN_MAX_S (a foreign publisher that never stops must not keep us open)
+            # Drain: after the stop request, record while messages come; stop once none has
+            # come for a moment, or after DRAIN_MAX_S (a foreign publisher must not keep us).
             if stop():
-                stopping = stopping or time.monotonic()
-                if time.monotonic() - last_valid > 0.3 or time.monotonic() - stopping > DRAIN_MAX_S:
+                now = time.monotonic()
+                stopping = stopping or now
+                if item is None and now - max(last_valid, stopping) > 0.3:
                     break
-            if item is None:
-                continue
-            k, payload = item
-            if k not in rec.channels:  # a topic of ours, but not of this run's key layout
-                inbox.reject(f"unknown topic {k}")
-                continue
-            # Only valid messages of this run are recorded (the learner rebuilds from the
-            # file, viewers read it): the bytes as they travelled, under their schema.
-            msg = inbox.decode(payload, topic_of(k).model, cfg.run_id)
-            if msg is None:
-                continue
-            rec.write(k, payload, int(msg.wall_time * 1e9))
-            last_valid = time.monotonic()
+                if now - stopping > DRAIN_MAX_S:
+                    break
     finally:
         rec.finish()
         bus.close()

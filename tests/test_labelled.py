@@ -19,13 +19,33 @@ PROFILES = sorted(p.stem for p in Path("deploy/profiles").glob("*.toml")
 
 
 def test_labelled_algorithms_need_a_plant_with_labels():
-    cfg = build_config("cartpole-irawc", {"algorithm.name": "ilrawc"})
-    with pytest.raises(ValueError, match="labels"):
-        make_algorithm(cfg, build_plant(cfg), 0)
+    from services.profiles import ConfigError
+
+    with pytest.raises(ConfigError, match="labels"):  # at config time, before any process
+        build_config("cartpole-irawc", {"algorithm.name": "ilrawc"})
+    with pytest.raises(ConfigError, match="normal"):
+        build_config("lift-ilrawc", {"distribution.variance": [25.0] * 21})
+
+
+def test_plant_params_are_checked_by_type_and_range():
+    from services.profiles import ConfigError
+
+    for bad, field in (({"substeps": 0}, "substeps"), ({"dt": -1.0}, "dt"),
+                       ({"substeps": "x"}, "substeps"), ({"sbsteps": 5}, "sbsteps")):
+        with pytest.raises(ConfigError, match=field):
+            build_config("cartpole-irawc", {"plant.params": bad})
+    with pytest.raises(ConfigError, match="a_scale"):
+        build_config("mimo-irawc", {"plant.params": {"a_scale": [1.0]}})
+    # a config recorded before plant.params still loads (irl learn / --resume on old files)
+    from core.config import RunConfig
+
+    old = build_config("cartpole-irawc", {}).model_dump(mode="json")
+    old["plant"] = {"name": "cartpole", "substeps": 50}
+    assert RunConfig.model_validate(old).plant.params == {"substeps": 50}
 
 
 @pytest.mark.parametrize("alg", ["ilrawc", "ilrawc_lambda", "silrawc", "silrawc_lambda"])
-def test_stored_label_has_ratio_one_at_the_acting_theta(alg):
+def test_stored_label_density_is_what_the_loop_recomputes_at_the_acting_theta(alg):
     cfg = build_config("lift-ilrawc", {"algorithm.name": alg})
     plant = build_plant(cfg)
     algo = make_algorithm(cfg, plant, 0)

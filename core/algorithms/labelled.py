@@ -31,6 +31,11 @@ from core.labels import PDLabelDensity
 from core.plants import Plant
 
 
+def label_of(info: dict) -> np.ndarray:
+    """[L_t, H_t] of one step from the plant's info (6.19, 6.20)."""
+    return np.concatenate([info["label"], info["label_states"]])
+
+
 class LabelPhi:
     """phi^L(L; H, theta) as a density of the stored vector ``[L, H]`` given theta."""
 
@@ -51,12 +56,13 @@ class LabelPhi:
 
     def five(self, info: dict, theta: np.ndarray) -> tuple[np.ndarray, float]:
         """The stored [L_t, H_t] of a step (from the plant's info) and ln phi^L_t."""
-        return self.stored(np.concatenate([info["label"], info["label_states"]]), theta)
+        return self.stored(label_of(info), theta)
 
     def stored(self, lh, theta: np.ndarray) -> tuple[np.ndarray, float]:
         """[L_t, H_t] as D stores it and ln phi^L_t at the theta the action was drawn with.
-        Rounded to the database's float32 first, so that at an unchanged theta the internal
-        loop sees a density ratio of exactly 1."""
+        Rounded to the database's float32 first, so that the stored label itself adds no
+        rounding to the density ratio (D's float32 x and ln phi_t still do: |ln rho| ~ 1e-7
+        at an unchanged theta)."""
         lh = np.asarray(lh, dtype=np.float64).astype(np.float32).astype(np.float64)
         if lh.shape != (self.u_dim,):
             raise ValueError(f"a label [L, H] has {self.u_dim} numbers, got shape {lh.shape}")

@@ -4,7 +4,8 @@
 the database" (7.1.3): the estimators Phi^{n*}_t, Psi^{n*}_t of 6.3 average U-hat*_i and
 e-hat^{2*}_i (6.10), (6.11) over i = t-n+1..t. So the internal loop is IRAWC(lambda)'s
 (irawc_lambda.py: d_i = q-hat*_{t_i} - V(x_{t_i}), q-hat* by (6.14) with the lambdas of (6.15)) and
-the database and intensity are SIRAWC's (sirawc.py: a ring of n2 slots, min(n1 #D, n_inf)).
+the database and intensity are SIRAWC's (sirawc.py, `max_events`: a ring of n2 slots,
+min(n1 #D, n_inf)).
 
 The recursion follows an event to the next control step of its trial only while that step is
 held, and never past the newest event: in the ring the slot after the newest event holds the
@@ -22,6 +23,6 @@ from core.algorithms.sirawc import SIRAWC
 
 
 class SIRAWCLambda(IRAWCLambda, SIRAWC):
-    """IRAWC(lambda)'s step 4(a) (IRAWCLambda) on SIRAWC's bounded database (``_database``)."""
+    """IRAWC(lambda)'s step 4(a) (IRAWCLambda) on SIRAWC's bounded database (``max_events``)."""
 
     name = "sirawc_lambda"

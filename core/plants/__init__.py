@@ -28,8 +28,14 @@ def plant_params(name: str, params: dict[str, Any] | None = None):
     known = {f.name for f in dataclasses.fields(cls)}
     if stray := sorted(set(params) - known):
         raise ValueError(f"{stray} are not parameters of plant {name!r}; it has {sorted(known)}")
-    try:
-        return cls(**params)
+    from pydantic import TypeAdapter, ValidationError
+
+    try:  # the dataclass's field types checked (and TOML lists made tuples), then its own checks
+        return TypeAdapter(cls).validate_python(params)
+    except ValidationError as e:
+        err = e.errors()[0]
+        where = ".".join(str(x) for x in err["loc"])
+        raise ValueError(f"plant {name!r} parameter {where}: {err['msg']}") from None
     except (TypeError, ValueError) as e:
         raise ValueError(f"plant {name!r}: {e}") from None
 

@@ -28,6 +28,13 @@ class CartPoleParams:
     substeps: int = 50  # RK4 sub-steps per period; see tests/test_cartpole.py for the 1e-6 bound
     mean_trial_s: float = 20.0  # trial length ~ Exp(mean 20 s) (7.2.2)
 
+    def __post_init__(self) -> None:
+        if self.substeps < 1:
+            raise ValueError(f"substeps must be >= 1, got {self.substeps}")
+        for f in ("m_c", "m_p", "l", "z_max", "f_max", "dt", "mean_trial_s"):
+            if not getattr(self, f) > 0:
+                raise ValueError(f"{f} must be positive, got {getattr(self, f)}")
+
 
 def derivatives(s: tuple[float, float, float, float], F: float, p: CartPoleParams, sgn_zd: int):
     """Appendix B.1 equations of motion with the pole-friction sign corrected (SPEC-NOTES 1).

@@ -88,6 +88,10 @@ class MIMOParams:
     dt: float = 0.1  # control period, s of plant time (SPEC-NOTES 10: ours)
     trial_steps: int = TRIAL_STEPS
 
+    def __post_init__(self) -> None:
+        if not self.dt > 0 or self.trial_steps < 1:
+            raise ValueError(f"need dt > 0 and trial_steps >= 1, got {self.dt}, {self.trial_steps}")
+
     @property
     def alphas(self) -> np.ndarray:
         """alpha_1..alpha_13 as an array (index 0 is alpha_1)."""
