@@ -248,16 +248,19 @@ class Bus:
         self._last.setdefault(suffix, b"")
         k = key(self.run_id, suffix)
 
+        enc = zenoh.Encoding.APPLICATION_JSON.with_schema(TOPICS[suffix].schema)
+
         def reply(query: zenoh.Query) -> None:  # bytes already held: nothing blocks here
             if payload := self._last.get(suffix):
-                query.reply(k, payload)
+                query.reply(k, payload, encoding=enc)
 
         self._queryables.append(self.session.declare_queryable(k, reply))
 
     def get_latest(self, suffix: str, timeout: float = 1.0) -> bytes | None:
         """The newest payload of a topic served by another process's ``serve_latest``."""
         for r in self.session.get(key(self.run_id, suffix), timeout=timeout):
-            if r.ok is not None:
+            # the same schema and version check as a subscriber's (Inbox.get_raw)
+            if r.ok is not None and str(r.ok.encoding) == TOPICS[suffix].encoding:
                 return r.ok.payload.to_bytes()
         return None
 

@@ -20,7 +20,7 @@ from core.config import RunConfig
 from core.seeding import derive_seeds
 from messages import TOPICS, key, topic_of
 from services.bus import Bus
-from services.runtime import StopFlag, setup_logging
+from services.runtime import StopFlag, raise_priority, setup_logging
 
 FLUSH_PERIOD_S = 0.5
 DRAIN_MAX_S = 2.0  # after the stop request, record what is still in flight for at most this
@@ -93,6 +93,11 @@ class McapRecording:
 def run(cfg: RunConfig) -> None:
     log = setup_logging("recorder")
     stop = StopFlag()
+    if cfg.clock == "realtime":
+        # Above other work, below control: states and actions go to the recorder too, with
+        # congestion control BLOCK, so a recorder starved of CPU would hold up the explorer's
+        # and the plant's publications (one 98 ms explorer stall in a 10-minute loaded run).
+        raise_priority(log, -5)
     bus = Bus(cfg, "recorder")
     inbox = bus.subscribe("**")
     path = segment_path(cfg)
