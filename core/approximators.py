@@ -20,7 +20,24 @@ import torch
 DTYPE = torch.float64
 
 
-class ArctanMLP:
+class FlatParams:
+    """Parameters as one flat float64 tensor ``params`` of ``n_params`` (updated in place by
+    the learners); its copy in and out, as the bus carries it."""
+
+    params: torch.Tensor
+    n_params: int
+
+    def get_flat(self) -> np.ndarray:
+        return self.params.numpy().copy()
+
+    def set_flat(self, values) -> None:
+        v = torch.as_tensor(np.asarray(values, dtype=np.float64))
+        if v.shape != (self.n_params,):
+            raise ValueError(f"expected {self.n_params} weights, got shape {tuple(v.shape)}")
+        self.params.copy_(v)
+
+
+class ArctanMLP(FlatParams):
     def __init__(self, n_in: int, n_hidden: int, n_out: int, rng: np.random.Generator) -> None:
         self.n_in, self.n_hidden, self.n_out = n_in, n_hidden, n_out
         self.shapes = [(n_hidden, n_in), (n_hidden,), (n_out, n_hidden), (n_out,)]
@@ -76,11 +93,3 @@ class ArctanMLP:
         _X, A, _H = cache
         return ((G @ self.W2) / (1.0 + A * A)) @ self.W1
 
-    def get_flat(self) -> np.ndarray:
-        return self.params.numpy().copy()
-
-    def set_flat(self, values) -> None:
-        v = torch.as_tensor(np.asarray(values, dtype=np.float64))
-        if v.shape != (self.n_params,):
-            raise ValueError(f"expected {self.n_params} weights, got shape {tuple(v.shape)}")
-        self.params.copy_(v)

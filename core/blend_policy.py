@@ -23,10 +23,12 @@ import math
 import numpy as np
 import torch
 
+from core.approximators import FlatParams
+
 DTYPE = torch.float64
 
 
-class BlendPDPolicy:
+class BlendPDPolicy(FlatParams):
     n_in = 6
     n_out = 21
     n_params = 39
@@ -83,12 +85,3 @@ class BlendPDPolicy:
         out = torch.zeros(G.shape[0], self.n_in, dtype=DTYPE)
         out[:, 0::2] = g_alpha
         return out
-
-    def get_flat(self) -> np.ndarray:
-        return self.params.numpy().copy()
-
-    def set_flat(self, values) -> None:
-        v = torch.as_tensor(np.asarray(values, dtype=np.float64))
-        if v.shape != (self.n_params,):
-            raise ValueError(f"expected {self.n_params} weights, got shape {tuple(v.shape)}")
-        self.params.copy_(v)
