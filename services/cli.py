@@ -75,7 +75,9 @@ def main(argv: list[str] | None = None) -> None:
                    help="average reinforcement to reach (default: the plant's, e.g. 0.75)")
 
     p = sub.add_parser("evaluate", help="evaluate learned weights (irl train's .weights.json)")
-    p.add_argument("what", choices=["mimo-robustness"])
+    p.add_argument("what", choices=["mimo-robustness", "mimo-gap"],
+                   help="mismatched plants (7.4.3), or the cost of exploration and of the "
+                        "reference's randomness")
     p.add_argument("weights", nargs="+", help=".weights.json files of MIMO runs")
     p.add_argument("--plants", type=int, default=30, help="random plants per mismatch level")
 
@@ -162,9 +164,12 @@ def main(argv: list[str] | None = None) -> None:
 
             print(report(a.runs, a.plot, threshold=a.threshold, first=a.first))
         elif a.cmd == "evaluate":
-            from services.evaluate import mimo_robustness
+            from services.evaluate import mimo_gap, mimo_robustness
 
-            print(mimo_robustness(a.weights, plants=a.plants))
+            if a.what == "mimo-gap":
+                print(mimo_gap(a.weights))
+            else:
+                print(mimo_robustness(a.weights, plants=a.plants))
         elif a.cmd == "replay":
             from services import replay
 

@@ -1,10 +1,16 @@
-"""``irl evaluate mimo-robustness WEIGHTS.json ...``: the learned MIMO policy on mismatched plants.
+"""``irl evaluate``: learned MIMO policies (irl train's ``.weights.json``) off the learning run.
 
-In the manner of 7.4.3 (after [32]): the policy learned on the nominal plant drives plants whose
-thirteen alpha parameters are each multiplied by an independent U(1 - p, 1 + p), p up to 20 %,
-following the deterministic reference (xi = 1). The policy acts with theta(x; w), its mean
-action, without exploration. Per p: the average reward per step (one 200-step trial per plant)
-over ``plants`` random plants, its worst plant, and the nominal plant for comparison.
+``mimo-robustness``, in the manner of 7.4.3 (after [32]): the policy learned on the nominal
+plant drives plants whose thirteen alpha parameters are each multiplied by an independent
+U(1 - p, 1 + p), p up to 20 %, following the deterministic reference (xi = 1). The policy acts
+with theta(x; w), its mean action, without exploration. Per p: the average reward per step
+(one 200-step trial per plant) over ``plants`` random plants, its worst plant, and the nominal
+plant for comparison.
+
+``mimo-gap``: what the average reward *during learning* (the thesis's figure: stochastic
+reference, exploring actions) is made of. One policy, the nominal plant, four conditions: the
+reference with xi = 1 or xi ~ U(0, 2), and actions theta(x) or u ~ N(theta(x), the run's
+variance). The differences price the exploration noise and the reference's randomness.
 """
 
 from __future__ import annotations
@@ -19,30 +25,38 @@ from core.plants.mimo import MIMOParams, NarendraMIMO
 from services.profiles import config_from
 
 
-def _trial(plant: NarendraMIMO, policy) -> float:
-    x, _ = plant.reset(seed=0)
+def _trial(plant: NarendraMIMO, policy, seed: int = 0,
+           rng: np.random.Generator | None = None) -> float:
+    """One trial's reward per step: mean actions theta(x), or draws from the policy given rng."""
+    x, _ = plant.reset(seed=seed)
     total, n = 0.0, 0
     while True:
-        res = plant.step(policy.theta(x))
+        res = plant.step(policy.theta(x) if rng is None else policy.act(x, rng).u)
         total, n, x = total + res.reward, n + 1, res.obs
         if res.terminated or res.truncated:
             return total / n
 
 
-def mimo_robustness(paths: list[str], levels=(0.0, 0.05, 0.1, 0.2), plants: int = 30,
-                    seed: int = 0) -> str:
+def _load(path: str):
+    """(config, policy with the learned actor, the file's content) of a MIMO weights file."""
     from core.policy import make_policy
 
+    d = json.loads(Path(path).read_text())
+    cfg = config_from(d["config"])
+    if cfg.plant.name != "mimo":
+        raise ValueError(f"{path}: not a MIMO run ({cfg.plant.name})")
+    policy = make_policy(cfg, make_plant("mimo", **cfg.plant.params))
+    policy.actor.set_flat(np.asarray(d["actor"]))
+    return cfg, policy, d
+
+
+def mimo_robustness(paths: list[str], levels=(0.0, 0.05, 0.1, 0.2), plants: int = 30,
+                    seed: int = 0) -> str:
     lines = ["| policy (seed, trials learned) | alpha mismatch | mean reward per step | "
              "worst plant |", "|---|---|---|---|"]
     for p in paths:
-        d = json.loads(Path(p).read_text())
-        cfg = config_from(d["config"])
-        if cfg.plant.name != "mimo":
-            raise ValueError(f"{p}: not a MIMO run ({cfg.plant.name})")
+        cfg, policy, d = _load(p)
         nominal = MIMOParams(**{**cfg.plant.params, "deterministic_reference": True})
-        policy = make_policy(cfg, make_plant("mimo", **cfg.plant.params))
-        policy.actor.set_flat(np.asarray(d["actor"]))
         rng = np.random.default_rng(seed)
         for rel in levels:
             params = [nominal] if rel == 0 else [nominal.perturbed(rng, rel) for _ in range(plants)]
@@ -51,4 +65,25 @@ def mimo_robustness(paths: list[str], levels=(0.0, 0.05, 0.1, 0.2), plants: int 
             what = ("nominal" if rel == 0 else
                     f"each alpha x U({1 - rel:.2f}, {1 + rel:.2f}), {plants} plants")
             lines.append(f"| {name} | {what} | {r.mean():.4f} | {r.min():.4f} |")
+    return "\n".join(lines)
+
+
+def mimo_gap(paths: list[str], trials: int = 20, seed: int = 0) -> str:
+    """Reward per step of each policy under the four conditions of the module doc; the
+    stochastic ones average ``trials`` trials (reference and noise seeded from ``seed``)."""
+    head = ("| policy (seed, trials learned) | xi = 1, theta(x) | xi = 1, exploring | "
+            "xi ~ U(0, 2), theta(x) | xi ~ U(0, 2), exploring |")
+    lines = [head, "|---|---|---|---|---|"]
+    for p in paths:
+        cfg, policy, d = _load(p)
+        cells = []
+        for det in (True, False):
+            plant = NarendraMIMO(MIMOParams(**{**cfg.plant.params, "deterministic_reference": det}))
+            for explore in (False, True):
+                n = 1 if det and not explore else trials  # the only deterministic condition
+                rng = np.random.default_rng(seed) if explore else None
+                cells.append(np.mean([_trial(plant, policy, seed + i, rng) for i in range(n)]))
+        name = (f"{cfg.algorithm.name} (seed {cfg.seed}, {d['trials']} trials, "
+                f"variance {cfg.distribution.variance:g})")
+        lines.append(f"| {name} | " + " | ".join(f"{c:.4f}" for c in cells) + " |")
     return "\n".join(lines)
