@@ -10,6 +10,7 @@ of one algorithm are drawn together: the mean learning curve of the seeds with a
 from __future__ import annotations
 
 import json
+import math
 from collections import defaultdict
 from pathlib import Path
 
@@ -60,7 +61,9 @@ PLANTS = {
                       "thesis": {"rawc": 2300, "irawc": 700, "sirawc": 1200, "ilrawc": 230,
                                  "ilrawc_lambda": 170}},
     "mimo": {"title": "Narendra's MIMO", "threshold": -0.115, "ylim": (-2.0, 0.0),
-             "thesis": {"irawc": 200, "sirawc": 4000, "rawc": "> 10000"}},
+             "thesis": {"irawc": 200, "sirawc": 4000, "rawc": "> 10000"},
+             # 7.4.3's second level: RAWC's average when stopped at trial 10 000.
+             "thesis_at": {-0.129: {"irawc": 150, "sirawc": 2000, "rawc": 10000}}},
 }
 THESIS_CARTPOLE = PLANTS["cartpole"]["thesis"]
 
@@ -70,6 +73,27 @@ def plant_of(runs: list[dict]) -> str:
     if len(names) != 1:
         raise ValueError(f"one plant per report, got {sorted(names)}")
     return names.pop()
+
+
+def censored_median(rs: list[dict]) -> str:
+    """Median [range] of trials to the threshold over seeds, where a seed that did not reach it
+    counts as "more than the trials it ran" (a censored value) instead of being dropped."""
+    hits = [r["to_threshold"] for r in rs if r["to_threshold"] is not None]
+    if not hits:
+        return "not reached"
+    key = sorted((r["to_threshold"] or math.inf, r["trials"]) for r in rs)
+    n = len(key)
+
+    def show(k: tuple) -> str:
+        return str(k[0]) if k[0] != math.inf else f">{k[1]}"
+
+    lo, hi = key[(n - 1) // 2], key[n // 2]  # the middle one, or the middle two
+    if hi[0] == math.inf:
+        mid = show(hi) if lo[0] == math.inf else f">{lo[0]}"
+    else:
+        mid = str(int(np.median([lo[0], hi[0]])))
+    sep = " to " if key[-1][0] == math.inf else "-"
+    return f"{mid} [{show(key[0])}{sep}{show(key[-1])}]"
 
 
 def summary_table(rows: list[dict], plant: str = "cartpole",
@@ -85,12 +109,13 @@ def summary_table(rows: list[dict], plant: str = "cartpole",
            "|---|---|---|---|---|---|---|---|"]
     for name, rs in sorted(by.items()):
         hits = [r["to_threshold"] for r in rs if r["to_threshold"] is not None]
-        med = f"{int(np.median(hits))} [{min(hits)}-{max(hits)}]" if hits else "not reached"
+        med = censored_median(rs)
         late = [r["late_average"] for r in rs if "late_average" in r]
         bound = [r["late_bound_fraction"] for r in rs if "late_bound_fraction" in r]
         at200 = [r["at200_average"] for r in rs if "at200_average" in r]
-        thesis = spec["thesis"].get(rs[0]["algorithm"], "-") if threshold == spec["threshold"] \
-            else "-"
+        by_level = (spec["thesis"] if threshold == spec["threshold"]
+                    else spec.get("thesis_at", {}).get(threshold, {}))
+        thesis = by_level.get(rs[0]["algorithm"], "-")
         late_s = f"{np.mean(late):.3f} | {np.mean(bound):.1%}" if late else "- | -"
         at200_s = f"{np.mean(at200):.3f}" if at200 else "-"
         out.append(f"| {name} | {len(rs)} | {med} | {len(hits)}/{len(rs)} | {thesis} | "
