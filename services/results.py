@@ -89,7 +89,9 @@ def censored_median(rs: list[dict]) -> str:
 
     lo, hi = key[(n - 1) // 2], key[n // 2]  # the middle one, or the middle two
     if hi[0] == math.inf:
-        mid = show(hi) if lo[0] == math.inf else f">{lo[0]}"
+        # hi ran hi[1] trials without reaching it: the mean of the middle two exceeds
+        # (lo + hi[1]) / 2, or lo's own trials when both are censored.
+        mid = show(lo) if lo[0] == math.inf else f">{int(np.median([lo[0], hi[1]]))}"
     else:
         mid = str(int(np.median([lo[0], hi[0]])))
     sep = " to " if key[-1][0] == math.inf else "-"

@@ -15,7 +15,8 @@ def test_a_seed_that_never_reached_counts_as_more_than_its_trials():
     assert censored_median(_runs((86, 200), (None, 200), (128, 200))) == "128 [86 to >200]"
     assert censored_median(_runs((86, 200), (None, 200), (None, 250))) == ">200 [86 to >250]"
     assert censored_median(_runs((10, 50), (20, 50))) == "15 [10-20]"
-    assert censored_median(_runs((10, 50), (None, 60))) == ">10 [10 to >60]"
+    assert censored_median(_runs((10, 50), (None, 60))) == ">35 [10 to >60]"
+    assert censored_median(_runs((10, 50), (None, 60), (None, 40), (5, 9))) == ">25 [5 to >60]"
     assert censored_median(_runs((None, 50), (None, 60))) == "not reached"
 
 
