@@ -10,7 +10,9 @@ plant for comparison.
 ``mimo-gap``: what the average reward *during learning* (the thesis's figure: stochastic
 reference, exploring actions) is made of. One policy, the nominal plant, four conditions: the
 reference with xi = 1 or xi ~ U(0, 2), and actions theta(x) or u ~ N(theta(x), the run's
-variance). The differences price the exploration noise and the reference's randomness.
+variance). The differences price the exploration noise and the reference's randomness. A last
+row gives a yardstick no learner has: a model-based greedy controller that knows the plant's
+equations and the reference's phase (``model_based_trial``).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from core.plants import make_plant
-from core.plants.mimo import MIMOParams, NarendraMIMO
+from core.plants.mimo import MIMOParams, NarendraMIMO, dynamics, reference
 from services.profiles import config_from
 
 
@@ -68,6 +70,33 @@ def mimo_robustness(paths: list[str], levels=(0.0, 0.05, 0.1, 0.2), plants: int 
     return "\n".join(lines)
 
 
+def model_based_trial(params: MIMOParams, seed: int = 0, grid: int = 161) -> float:
+    """Reward per step of a greedy controller that knows B.3's equations and the phases k.
+
+    Each step it picks, on a grid of the normalised cube, the u that brings z1 to the
+    z^d_{t+1,1} it is shown, and the z2 that u fixes one step later (through z3) to the mean
+    of z^d_{t+2,2} over the next xi ~ U(0, 2) (xi = 1 on the deterministic reference). It
+    needs no learning and sees more than a policy does (k, the model), so it bounds from
+    below what the tracking costs under our reading of the plant, not what a learner can reach.
+    """
+    plant = NarendraMIMO(params)
+    g = np.linspace(-1.0, 1.0, grid)
+    U = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+    A = U * np.asarray(params.a_scale)
+    xis = np.ones(1) if params.deterministic_reference else np.linspace(0.0, 2.0, 41)
+    plant.reset(seed=seed)
+    total, n = 0.0, 0
+    while True:
+        Z = dynamics(plant.z, A, params)  # z_{t+1} for every candidate
+        z2_after = dynamics(Z, np.zeros(2), params)[:, 1]  # z_{t+2,2}: depends on z_{t+1,3} only
+        target2 = np.mean([reference(plant.k + np.array([0.0, xi]))[1] for xi in xis])
+        J = (Z[:, 0] - reference(plant.k)[0]) ** 2 + (z2_after - target2) ** 2
+        res = plant.step(U[int(np.argmin(J))])
+        total, n = total + res.reward, n + 1
+        if res.terminated or res.truncated:
+            return total / n
+
+
 def mimo_gap(paths: list[str], trials: int = 20, seed: int = 0) -> str:
     """Reward per step of each policy under the four conditions of the module doc; the
     stochastic ones average ``trials`` trials (reference and noise seeded from ``seed``)."""
@@ -86,4 +115,9 @@ def mimo_gap(paths: list[str], trials: int = 20, seed: int = 0) -> str:
         name = (f"{cfg.algorithm.name} (seed {cfg.seed}, {d['trials']} trials, "
                 f"variance {cfg.distribution.variance:g})")
         lines.append(f"| {name} | " + " | ".join(f"{c:.4f}" for c in cells) + " |")
+    det, rand = (MIMOParams(deterministic_reference=d) for d in (True, False))
+    mb = [model_based_trial(det),
+          np.mean([model_based_trial(rand, seed + i) for i in range(trials)])]
+    lines.append("| model-based greedy controller (knows the plant and the phases k) | "
+                 f"{mb[0]:.4f} | - | {mb[1]:.4f} | - |")
     return "\n".join(lines)

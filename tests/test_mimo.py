@@ -261,3 +261,30 @@ def test_features_halve_the_state_and_bad_actions_raise():
     assert np.array_equal(p.features(x), x / 2)
     with pytest.raises(ValueError):
         p.step(np.zeros(3))
+
+
+def test_batched_dynamics_equal_the_step_by_step_equations():
+    from core.plants.mimo import dynamics
+
+    rng = np.random.default_rng(3)
+    Z, U = rng.normal(0, 1, (50, 3)), rng.uniform(-1, 1, (50, 2))
+    got = dynamics(Z, U * np.array([0.8, 0.3]), MIMOParams())
+    want = np.array([ref_step(z, u) for z, u in zip(Z, U, strict=True)])
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    # One state against many controls broadcasts; one against one stays the plant's path.
+    np.testing.assert_allclose(dynamics(Z[0], U * [0.8, 0.3], MIMOParams()),
+                               [ref_step(Z[0], u) for u in U], atol=1e-12)
+    assert dynamics(Z[0], U[0], MIMOParams()).shape == (3,)
+
+
+def test_model_based_controller_tracks_the_reference():
+    from services.evaluate import model_based_trial
+
+    det = MIMOParams(deterministic_reference=True)
+    zero = NarendraMIMO(det)
+    zero.reset(seed=0)
+    idle = np.mean([zero.step(np.zeros(2)).reward for _ in range(200)])
+    tracked = model_based_trial(det, grid=81)
+    # The yardstick of docs/results.md: it must really track (here about -0.01 against the
+    # zero action's -1.1), or it would say nothing about what the plant allows.
+    assert idle < -0.5 and tracked > -0.03

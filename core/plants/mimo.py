@@ -108,18 +108,30 @@ class MIMOParams:
         return self.with_alphas(self.alphas * rng.uniform(1.0 - rel, 1.0 + rel, len(ALPHA_NAMES)))
 
 
-def dynamics(z: np.ndarray, a: np.ndarray, p: MIMOParams) -> np.ndarray:
-    """One step of the B.3 motion equations: z_{t-1} and a_t -> z_t."""
-    z1, z2, z3 = (float(v) for v in z)
-    a1, a2 = (float(v) for v in a)
+def _motion(z1, z2, z3, a1, a2, p: MIMOParams, sin):
+    """The B.3 equations on floats (sin = math.sin) or broadcast arrays (sin = np.sin)."""
     n1 = (
-        p.alpha1 * z1 * math.sin(p.alpha2 * z2)
+        p.alpha1 * z1 * sin(p.alpha2 * z2)
         + (p.alpha3 + p.alpha4 * z1 * a1 / (1.0 + z1 * z1 * a1 * a1)) * a1
         + (p.alpha5 * z1 + p.alpha6 * z1 / (1.0 + z1 * z1)) * a2
     )
-    n2 = z3 * (p.alpha7 + p.alpha8 * math.sin(p.alpha9 * z3)) + p.alpha10 * z3 / (1.0 + z3 * z3)
-    n3 = (p.alpha11 + p.alpha12 * math.sin(p.alpha13 * z1)) * a2
-    return np.array([n1, n2, n3])
+    n2 = z3 * (p.alpha7 + p.alpha8 * sin(p.alpha9 * z3)) + p.alpha10 * z3 / (1.0 + z3 * z3)
+    n3 = (p.alpha11 + p.alpha12 * sin(p.alpha13 * z1)) * a2
+    return n1, n2, n3
+
+
+def dynamics(z: np.ndarray, a: np.ndarray, p: MIMOParams) -> np.ndarray:
+    """One step of the B.3 motion equations: z_{t-1} and a_t -> z_t.
+
+    ``z`` ``(..., 3)`` and ``a`` ``(..., 2)`` may be batches that broadcast (the model-based
+    reference controller of services/evaluate.py searches candidate controls so); one state and
+    one control, the plant's step, take a path on Python floats, 5 times faster.
+    """
+    z, a = np.asarray(z, dtype=float), np.asarray(a, dtype=float)
+    if z.ndim == 1 and a.ndim == 1:
+        return np.array(_motion(*map(float, z), *map(float, a), p, math.sin))
+    n = _motion(z[..., 0], z[..., 1], z[..., 2], a[..., 0], a[..., 1], p, np.sin)
+    return np.stack(np.broadcast_arrays(*n), axis=-1)
 
 
 def reference(k: np.ndarray) -> np.ndarray:
