@@ -76,8 +76,9 @@ def model_based_trial(params: MIMOParams, seed: int = 0, grid: int = 161) -> flo
     Each step it picks, on a grid of the normalised cube, the u that brings z1 to the
     z^d_{t+1,1} it is shown, and the z2 that u fixes one step later (through z3) to the mean
     of z^d_{t+2,2} over the next xi ~ U(0, 2) (xi = 1 on the deterministic reference). It
-    needs no learning and sees more than a policy does (k, the model), so it bounds from
-    below what the tracking costs under our reading of the plant, not what a learner can reach.
+    needs no learning and sees more than a policy does (k, the model): its cost shows how well
+    the plant can be made to track under our reading of B.3, not what a learner can reach
+    (and, being greedy, it is no strict bound either).
     """
     plant = NarendraMIMO(params)
     g = np.linspace(-1.0, 1.0, grid)
