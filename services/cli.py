@@ -71,6 +71,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("runs", nargs="+", help="JSON files written by irl train")
     p.add_argument("--plot", help="PNG of the mean learning curves per algorithm")
     p.add_argument("--first", type=int, help="use only each run's first N trials")
+    p.add_argument("--window", type=int, default=10,
+                   help="trials per point of the plotted curves (10; the tables always use 10)")
     p.add_argument("--threshold", type=float,
                    help="average reinforcement to reach (default: the plant's, e.g. 0.75)")
 
@@ -162,7 +164,7 @@ def main(argv: list[str] | None = None) -> None:
         elif a.cmd == "results":
             from services.results import report
 
-            print(report(a.runs, a.plot, threshold=a.threshold, first=a.first))
+            print(report(a.runs, a.plot, threshold=a.threshold, first=a.first, window=a.window))
         elif a.cmd == "evaluate":
             from services.evaluate import mimo_gap, mimo_robustness
 

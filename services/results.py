@@ -77,25 +77,24 @@ def plant_of(runs: list[dict]) -> str:
 
 def censored_median(rs: list[dict]) -> str:
     """Median [range] of trials to the threshold over seeds, where a seed that did not reach it
-    counts as "more than the trials it ran" (a censored value) instead of being dropped."""
-    hits = [r["to_threshold"] for r in rs if r["to_threshold"] is not None]
+    counts as "more than the trials it ran" (a censored value) instead of being dropped; the
+    range is over the seeds that reached it, and the others are listed by their trials."""
+    hits = sorted(r["to_threshold"] for r in rs if r["to_threshold"] is not None)
     if not hits:
         return "not reached"
     key = sorted((r["to_threshold"] or math.inf, r["trials"]) for r in rs)
     n = len(key)
-
-    def show(k: tuple) -> str:
-        return str(k[0]) if k[0] != math.inf else f">{k[1]}"
-
     lo, hi = key[(n - 1) // 2], key[n // 2]  # the middle one, or the middle two
-    if hi[0] == math.inf:
-        # hi ran hi[1] trials without reaching it: the mean of the middle two exceeds
-        # (lo + hi[1]) / 2, or lo's own trials when both are censored.
-        mid = show(lo) if lo[0] == math.inf else f">{int(np.median([lo[0], hi[1]]))}"
+    if lo[0] == math.inf:
+        mid = f">{lo[1]}"
+    elif hi[0] == math.inf:
+        # hi ran hi[1] trials without reaching it: the mean of the middle two exceeds this.
+        mid = f">{int(np.median([lo[0], hi[1]]))}"
     else:
         mid = str(int(np.median([lo[0], hi[0]])))
-    sep = " to " if key[-1][0] == math.inf else "-"
-    return f"{mid} [{show(key[0])}{sep}{show(key[-1])}]"
+    span = f"{hits[0]}-{hits[-1]}" if len(hits) > 1 else str(hits[0])
+    missed = [str(r["trials"]) for r in rs if r["to_threshold"] is None]
+    return f"{mid} [{span}" + (f"; not within {', '.join(missed)}]" if missed else "]")
 
 
 def summary_table(rows: list[dict], plant: str = "cartpole",
@@ -126,7 +125,9 @@ def summary_table(rows: list[dict], plant: str = "cartpole",
 
 
 def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float,
-              plant: str = "cartpole") -> Path:
+              plant: str = "cartpole", window: int = 10) -> Path:
+    """Per algorithm: the mean over seeds with its min-max band, to the shortest run's end,
+    and every seed's own curve, thin, to its end (runs stop at the threshold or a cap)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -134,16 +135,20 @@ def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float,
 
     fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
     for name, runs in sorted(groups.items()):
-        curves = [step_weighted_curve(r["total_reward"], r["steps"]) for r in runs]
+        curves = [step_weighted_curve(r["total_reward"], r["steps"], window) for r in runs]
         n = min(len(c) for c in curves)
         C = np.stack([c[:n] for c in curves])
-        x = np.arange(10, 10 + n)
+        x = np.arange(window, window + n)
         seeds = ", ".join(str(r["config"]["seed"]) for r in runs)
         what = f"mean of seeds {seeds}" if len(runs) > 1 else f"seed {seeds}"
-        ax.plot(x, C.mean(0), lw=2, label=f"{name} ({what})")
-        ax.fill_between(x, C.min(0), C.max(0), alpha=0.2)
+        (line,) = ax.plot(x, C.mean(0), lw=2, label=f"{name} ({what})")
+        ax.fill_between(x, C.min(0), C.max(0), alpha=0.2, color=line.get_color())
+        if len(runs) > 1:
+            for c in curves:
+                ax.plot(np.arange(window, window + len(c)), c, lw=0.6, alpha=0.5,
+                        color=line.get_color())
     ax.axhline(threshold, ls="--", color="k", lw=1, label=f"threshold {threshold}")
-    ax.set(xlabel="trial", ylabel="average reinforcement (step-weighted, 10 trials)",
+    ax.set(xlabel="trial", ylabel=f"average reinforcement (step-weighted, {window} trials)",
            ylim=PLANTS[plant]["ylim"], title=f"{PLANTS[plant]['title']}, lockstep")
     if max(len(r["steps"]) for rs in groups.values() for r in rs) > 1000:
         ax.set_xscale("log")
@@ -151,9 +156,10 @@ def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float,
 
 
 def report(paths: list[str], out: str | None, threshold: float | None = None,
-           first: int | None = None) -> str:
+           first: int | None = None, window: int = 10) -> str:
     """Tables (per run, per algorithm) and, with ``out``, the curves; ``first`` keeps only each
-    run's first trials (to compare runs of different lengths)."""
+    run's first trials (to compare runs of different lengths); ``window`` smooths the curves
+    only (the tables' thresholds are always over 10 trials)."""
     runs = [load_run(Path(p)) for p in paths]
     plant = plant_of(runs)
     threshold = PLANTS[plant]["threshold"] if threshold is None else threshold
@@ -187,7 +193,7 @@ def report(paths: list[str], out: str | None, threshold: float | None = None,
         )
     lines += ["", *summary_table(rows, plant, threshold)]
     if out:
-        png = plot_runs(groups, Path(out), threshold, plant)
+        png = plot_runs(groups, Path(out), threshold, plant, window)
         lines.append(f"\n![learning curves]({png.name})")
     return "\n".join(lines)
 

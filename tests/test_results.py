@@ -12,11 +12,15 @@ def _runs(*hits_and_trials):
 def test_a_seed_that_never_reached_counts_as_more_than_its_trials():
     assert censored_median(_runs((54, 300), (39, 300), (71, 300))) == "54 [39-71]"
     # Dropping the censored seed would report 107 [86-128]; it counts as >200 instead.
-    assert censored_median(_runs((86, 200), (None, 200), (128, 200))) == "128 [86 to >200]"
-    assert censored_median(_runs((86, 200), (None, 200), (None, 250))) == ">200 [86 to >250]"
+    assert censored_median(_runs((86, 200), (None, 200), (128, 200))) == (
+        "128 [86-128; not within 200]")
+    assert censored_median(_runs((86, 200), (None, 200), (None, 250))) == (
+        ">200 [86; not within 200, 250]")
     assert censored_median(_runs((10, 50), (20, 50))) == "15 [10-20]"
-    assert censored_median(_runs((10, 50), (None, 60))) == ">35 [10 to >60]"
-    assert censored_median(_runs((10, 50), (None, 60), (None, 40), (5, 9))) == ">25 [5 to >60]"
+    # Two seeds, one censored at 60: the median exceeds (10 + 60) / 2.
+    assert censored_median(_runs((10, 50), (None, 60))) == ">35 [10; not within 60]"
+    assert censored_median(_runs((10, 50), (None, 60), (None, 40), (5, 9))) == (
+        ">25 [5-10; not within 60, 40]")
     assert censored_median(_runs((None, 50), (None, 60))) == "not reached"
 
 
@@ -25,3 +29,29 @@ def test_mimo_second_level_has_the_thesis_figures():
     assert "| 10000 |" in summary_table(rows, "mimo", -0.129)[2]
     assert "| > 10000 |" in summary_table(rows, "mimo")[2]
     assert "| - |" in summary_table(rows, "mimo", -0.2)[2]
+
+
+def test_report_tables_and_plot_from_run_files(tmp_path):
+    import json
+
+    from services.profiles import build_config
+    from services.results import report
+
+    paths = []
+    for seed, n in ((1, 40), (2, 60)):
+        cfg = build_config("mimo-irawc", {"seed": seed}).model_dump(mode="json")
+        # Reward per step rises from -1 to 0 over the run: the -0.115 level comes at a known trial.
+        rows = [[200, -200 * (1 - k / n), False, float(k), [0.0] * 5] for k in range(n)]
+        path = tmp_path / f"m{seed}.json"
+        path.write_text(json.dumps({"config": cfg, "columns": ["steps", "total_reward",
+                                    "terminal", "wall_s", "x0"], "trials": rows}))
+        paths.append(str(path))
+    text = report(paths, str(tmp_path / "c.png"), window=5)
+    # Trials k-9..k (from 0) average -(1 - (k - 4.5) / n) per step: -0.115 first at
+    # k >= 0.885 n + 4.5, so never within seed 1's 40 trials and after 59 trials of seed 2's 60.
+    per_run = [line.split("|") for line in text.splitlines() if line.startswith("| irawc |")][:2]
+    assert [(c[2].strip(), c[3].strip(), c[4].strip()) for c in per_run] == [
+        ("1", "40", "-"), ("2", "60", "59")]
+    # The summary: seed 1's 40 trials bound the median from below, (59 + 40) / 2.
+    assert "| irawc | 2 | >49 [59; not within 40] | 1/2 |" in text
+    assert (tmp_path / "c.png").stat().st_size > 10_000
