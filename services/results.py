@@ -175,9 +175,14 @@ def report(paths: list[str], out: str | None, threshold: float | None = None,
              "|---|---|---|---|---|---|---|---|---|---|"]
     groups: dict[str, list[dict]] = defaultdict(list)
     rows = []
+    # Runs of one algorithm with different exploration variances are told apart by it.
+    variances: dict[str, set] = defaultdict(set)
+    for run in runs:
+        variances[run["config"]["algorithm"]["name"]].add(_variance(run))
     for run in runs:
         row = run_row(run, threshold)
-        row["name"] = row["algorithm"] + _variant(run)
+        several = len(variances[row["algorithm"]]) > 1
+        row["name"] = row["algorithm"] + _variant(run, several)
         rows.append(row)
         groups[row["name"]].append(run)
 
@@ -185,7 +190,7 @@ def report(paths: list[str], out: str | None, threshold: float | None = None,
             return "-" if v is None else format(v, fmt)
 
         lines.append(
-            f"| {row['algorithm']}{_variant(run)} | {row['seed']} | {row['trials']} | "
+            f"| {row['name']} | {row['seed']} | {row['trials']} | "
             f"{f(row['to_threshold'], 'd')} | {f(row['plant_hours_to_threshold'], '.2f')} h | "
             f"{f(row.get('late_average'), '.3f')} | {f(row.get('late_min_window'), '.3f')} | "
             f"{f(row.get('late_bound_fraction'), '.1%')} | {row['last100_average']:.3f} | "
@@ -198,6 +203,13 @@ def report(paths: list[str], out: str | None, threshold: float | None = None,
     return "\n".join(lines)
 
 
-def _variant(run: dict) -> str:
+def _variance(run: dict):
+    return run["config"].get("distribution", {}).get("variance")
+
+
+def _variant(run: dict, with_variance: bool = False) -> str:
     mb = run["config"]["algorithm"].get("minibatch", 32)
-    return "" if run["config"]["algorithm"]["name"] == "rawc" or mb == 32 else f" (minibatch {mb})"
+    tags = [] if run["config"]["algorithm"]["name"] == "rawc" or mb == 32 else [f"minibatch {mb}"]
+    if with_variance:
+        tags.append(f"variance {_variance(run):g}")
+    return f" ({', '.join(tags)})" if tags else ""

@@ -55,3 +55,23 @@ def test_report_tables_and_plot_from_run_files(tmp_path):
     # The summary: seed 1's 40 trials bound the median from below, (59 + 40) / 2.
     assert "| irawc | 2 | >49 [59; not within 40] | 1/2 |" in text
     assert (tmp_path / "c.png").stat().st_size > 10_000
+
+
+def test_runs_of_one_algorithm_with_different_variances_are_told_apart(tmp_path):
+    import json
+
+    from services.profiles import build_config
+    from services.results import report
+
+    paths = []
+    for seed, var in ((1, 0.003), (2, 0.003), (3, 0.001)):
+        cfg = build_config("mimo-irawc", {"seed": seed, "distribution.variance": var})
+        rows = [[200, -100.0, False, 1.0, [0.0] * 5]] * 12
+        path = tmp_path / f"v{seed}.json"
+        path.write_text(json.dumps({"config": cfg.model_dump(mode="json"), "columns": [
+            "steps", "total_reward", "terminal", "wall_s", "x0"], "trials": rows}))
+        paths.append(str(path))
+    text = report(paths, None)
+    assert "| irawc (variance 0.003) | 2 | not reached |" in text
+    assert "| irawc (variance 0.001) | 1 | not reached |" in text
+    assert "(variance" not in report(paths[:2], None)  # one variance: no tag
