@@ -113,9 +113,9 @@ def mimo_gap(paths: list[str], trials: int = 20, seed: int = 0) -> str:
                 n = 1 if det and not explore else trials  # the only deterministic condition
                 rng = np.random.default_rng(seed) if explore else None
                 cells.append(np.mean([_trial(plant, policy, seed + i, rng) for i in range(n)]))
-        mb = "" if cfg.algorithm.minibatch == 32 else f", minibatch {cfg.algorithm.minibatch}"
+        tag = "" if cfg.algorithm.minibatch == 32 else f", minibatch {cfg.algorithm.minibatch}"
         name = (f"{cfg.algorithm.name} (seed {cfg.seed}, {d['trials']} trials, "
-                f"variance {cfg.distribution.variance:g}{mb})")
+                f"variance {cfg.distribution.variance:g}{tag})")
         lines.append(f"| {name} | " + " | ".join(f"{c:.4f}" for c in cells) + " |")
     det, rand = (MIMOParams(deterministic_reference=d) for d in (True, False))
     mb = [model_based_trial(det),
