@@ -82,7 +82,8 @@ def censored_median(rs: list[dict]) -> str:
     hits = sorted(r["to_threshold"] for r in rs if r["to_threshold"] is not None)
     if not hits:
         return "not reached"
-    key = sorted((r["to_threshold"] or math.inf, r["trials"]) for r in rs)
+    key = sorted((math.inf if r["to_threshold"] is None else r["to_threshold"], r["trials"])
+                 for r in rs)
     n = len(key)
     lo, hi = key[(n - 1) // 2], key[n // 2]  # the middle one, or the middle two
     if lo[0] == math.inf:
