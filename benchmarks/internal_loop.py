@@ -14,9 +14,9 @@ import time
 import numpy as np
 import torch
 
-from core.algorithms import Transition, make_algorithm
-from core.runner import build_plant
-from services.profiles import build_config
+from irl.core.algorithms import Transition, make_algorithm
+from irl.core.runner import build_plant
+from irl.tools.profiles import build_config
 
 
 def main() -> None:

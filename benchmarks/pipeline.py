@@ -21,9 +21,9 @@ import tempfile
 
 import numpy as np
 
-from services.launcher import launch
-from services.profiles import CLEAR, build_config
-from services.replay import iter_messages
+from irl.services.launcher import launch
+from irl.services.recordings import iter_messages
+from irl.tools.profiles import CLEAR, build_config
 from tests.conftest import free_port_block
 
 

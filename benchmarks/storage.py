@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.database import TransitionDatabase
+from irl.core.database import TransitionDatabase
 
 
 def main() -> None:

@@ -23,7 +23,7 @@ import math
 import numpy as np
 import torch
 
-from core.approximators import FlatParams
+from irl.core.approximators import FlatParams
 
 DTYPE = torch.float64
 

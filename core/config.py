@@ -11,6 +11,10 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
 
 
+class ConfigError(ValueError):
+    """A bad profile, config file or command-line value: one line that names the field."""
+
+
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -35,7 +39,7 @@ class PlantConfig(_Strict):
 
     @model_validator(mode="after")
     def _params(self) -> PlantConfig:
-        from core.plants import plant_params  # the plants do not import the config
+        from irl.core.plants import plant_params  # the plants do not import the config
 
         plant_params(self.name, self.params)  # raises ValueError naming a bad field
         return self
@@ -141,6 +145,11 @@ class AlgorithmConfig(_Strict):
         5.0, gt=0, description="assumed std of u as an input of Q, R~, S~ (7.1; not in 7.8)"
     )
 
+    @property
+    def labelled(self) -> bool:
+        """The labelled family of 6.4: D stores labels [L, H] in place of u."""
+        return self.name in LABELLED
+
     @model_validator(mode="after")
     def _box(self) -> AlgorithmConfig:
         if self.theta_low >= self.theta_high:
@@ -240,7 +249,7 @@ class RunConfig(_Strict):
         """The labelled family (6.4) needs a plant that reports labels and phi = N(theta,
         sigma^2 I): checked here, before any process starts."""
         if self.algorithm.name in LABELLED:
-            from core.plants import PLANTS
+            from irl.core.plants import PLANTS
 
             if not PLANTS[self.plant.name][0].has_labels:
                 raise ValueError(f"algorithm {self.algorithm.name!r} needs a plant that reports "

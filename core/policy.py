@@ -7,10 +7,10 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from core.approximators import DTYPE, ArctanMLP
-from core.config import RunConfig
-from core.distributions import ActionDistribution, make_distribution
-from core.plants import Plant
+from irl.core.approximators import DTYPE, ArctanMLP
+from irl.core.config import RunConfig
+from irl.core.distributions import ActionDistribution, make_distribution
+from irl.core.plants import Plant
 
 
 class Decision(NamedTuple):
@@ -47,7 +47,7 @@ def make_actor(cfg: RunConfig, plant: Plant, rng: np.random.Generator) -> Arctan
     """theta(x; w_theta): the plant's actor kind; an MLP has as many outputs as phi has
     parameters (n for a finite set)."""
     if plant.actor_kind == "pd_blend":  # Robot Weightlifting, 7.3.1: 39 parameters
-        from core.blend_policy import BlendPDPolicy
+        from irl.core.blend_policy import BlendPDPolicy
 
         return BlendPDPolicy(rng, blend_divisor=plant.p.blend_divisor)  # type: ignore[return-value]
     dim = make_policy_distribution(cfg, plant).dim

@@ -13,11 +13,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.algorithms import Algorithm, Transition, make_algorithm
-from core.config import RunConfig
-from core.plants import Plant, make_plant
-from core.policy import make_policy
-from core.seeding import derive_seeds
+from irl.core.algorithms import Algorithm, Transition, make_algorithm
+from irl.core.config import RunConfig
+from irl.core.plants import Plant, make_plant
+from irl.core.plants.base import label_of
+from irl.core.policy import make_policy
+from irl.core.seeding import derive_seeds
+from irl.core.transitions import TransitionBuilder
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,7 @@ def run_lockstep(
     plant = build_plant(cfg)
     algo = make_algorithm(cfg, plant, seeds["learner"])
     policy = make_policy(cfg, plant)
+    build = TransitionBuilder(cfg, plant)
     rng = np.random.default_rng(seeds["explorer"])
     out = RunResult(algorithm=algo)
     if cfg.stop.trials is None and cfg.stop.average is None and max_steps is None:
@@ -77,11 +80,9 @@ def run_lockstep(
                 np.any(dec.theta < a.theta_low) or np.any(dec.theta > a.theta_high)
             )
             res = plant.step(dec.u)
-            u, logphi = dec.u, dec.logphi
-            if algo.labelled:  # the ILRAWC family learns from [L_t, H_t] and phi^L_t (6.4)
-                u, logphi = algo.dist.five(res.info, dec.theta)
-            r = policy.learning_reward(res.reward, res.obs)
-            tr = Transition(x, u, r, res.obs, logphi, res.terminated, trial)
+            label = label_of(res.info) if build.labelled else None  # 6.4: [L_t, H_t]
+            five = build.five(policy, x, dec, res.reward, res.obs, res.terminated, trial, label)
+            tr = build.transition(five)
             algo.update(algo.observe(tr))  # the step's whole intensity, in one call
             if keep_transitions:
                 out.transitions.append(tr)

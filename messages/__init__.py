@@ -3,7 +3,7 @@ the replay tool. A message is the JSON of its pydantic model; the same bytes tra
 are stored in MCAP, under the model's JSON Schema.
 """
 
-from messages.models import (
+from irl.messages.models import (
     Action,
     Header,
     LearnerStats,
@@ -14,16 +14,29 @@ from messages.models import (
     TransitionMsg,
     TrialEvent,
 )
-from messages.topics import SCHEMA_VERSION, TOPICS, Topic, alive_key, key, topic_of
+from irl.messages.topics import (
+    PROCESSES,
+    SCHEMA_VERSION,
+    SERVICES,
+    TOPICS,
+    Process,
+    Topic,
+    alive_key,
+    key,
+    topic_of,
+)
 
 __all__ = [
+    "PROCESSES",
     "SCHEMA_VERSION",
+    "SERVICES",
     "TOPICS",
     "Action",
     "Header",
     "LearnerStats",
     "PlantState",
     "PolicyWeights",
+    "Process",
     "ProcessEvent",
     "RunMeta",
     "Topic",

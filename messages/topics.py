@@ -6,10 +6,11 @@ Liveliness tokens: ``irl/<run_id>/alive/<process>``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 from pydantic import BaseModel
 
-from messages.models import (
+from irl.messages.models import (
     Action,
     LearnerStats,
     PlantState,
@@ -21,6 +22,11 @@ from messages.models import (
 )
 
 ROOT = "irl"
+# The processes of a run, in the embedded mesh's port order (port base + index) and the
+# launcher's start order; the launcher itself comes last and is no service of the run.
+Process = Literal["recorder", "learner", "explorer", "plant", "launcher"]
+PROCESSES: tuple[str, ...] = get_args(Process)
+SERVICES: tuple[str, ...] = PROCESSES[:-1]
 # Bumped when any message model changes incompatibly; a subscriber rejects other versions.
 SCHEMA_VERSION = 1
 

@@ -25,14 +25,12 @@ from typing import TypeVar
 import zenoh
 from pydantic import BaseModel, ValidationError
 
-from core.config import RunConfig
-from messages import TOPICS, alive_key, key, topic_of
+from irl.core.config import ConfigError, RunConfig
+from irl.messages import PROCESSES, TOPICS, alive_key, key, topic_of
 
 log = logging.getLogger(__name__)
 M = TypeVar("M", bound=BaseModel)
 
-# Port offsets of the embedded peer mesh: one listening endpoint per process.
-PROCESSES = ("recorder", "learner", "explorer", "plant", "launcher")
 MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are rejected unread
 REJECT_LOG_PERIOD_S = 10.0  # a rejection kind is logged at first, then at most this often
 
@@ -57,7 +55,6 @@ def zenoh_config_source(cfg: RunConfig, process: str) -> tuple[str, str] | None:
 def check_zenoh_configs(cfg: RunConfig, processes=PROCESSES) -> None:
     """Every file the processes will use exists and parses; else ConfigError naming the field
     (one line). Called before any process starts."""
-    from services.profiles import ConfigError
 
     d = cfg.zenoh.config_dir
     if d and not Path(d).is_dir():

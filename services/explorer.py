@@ -20,15 +20,15 @@ import time
 
 import numpy as np
 
-from core.algorithms import ALGORITHMS
-from core.algorithms.labelled import make_label_phi
-from core.config import RunConfig
-from core.policy import Decision, make_policy
-from core.runner import build_plant
-from core.seeding import derive_seeds
-from messages import PlantState, PolicyWeights
-from services.bus import Bus
-from services.runtime import StopFlag, raise_priority, setup_logging
+from irl.core.algorithms import ALGORITHMS
+from irl.core.algorithms.labelled import make_label_phi
+from irl.core.config import RunConfig
+from irl.core.policy import Decision, make_policy
+from irl.core.runner import build_plant
+from irl.core.seeding import derive_seeds
+from irl.messages import PlantState, PolicyWeights
+from irl.services.bus import Bus
+from irl.services.runtime import StopFlag, raise_priority, setup_logging
 
 
 def run(cfg: RunConfig) -> None:

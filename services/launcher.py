@@ -1,4 +1,4 @@
-"""``irl launch``: the four processes on one host, progress, clean stop, the recording's plot.
+"""``irl launch``: the four processes on one host, progress, clean stop; returns the recording.
 
 Start order: recorder (so nothing goes unrecorded), learner, explorer, plant; each announces
 itself with a Zenoh liveliness token once its subscribers are up, and the plant starts stepping
@@ -25,19 +25,18 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.config import RunConfig
-from core.metrics import step_weighted_curve
-from messages import LearnerStats, ProcessEvent, TrialEvent
-from services.bus import Bus, Liveness, check_zenoh_configs
-from services.recorder import recording_path
+from irl.core.config import RunConfig
+from irl.core.metrics import step_weighted_curve
+from irl.messages import SERVICES, LearnerStats, ProcessEvent, TrialEvent
+from irl.services.bus import Bus, Liveness, check_zenoh_configs
+from irl.services.recorder import recording_path
 
-ORDER = ("recorder", "learner", "explorer", "plant")
+ORDER = SERVICES  # start order: recorder first, so that nothing goes unrecorded
 
 
 @dataclass
 class LaunchResult:
     recording: Path
-    plot: Path | None
     trials: int
     exit_codes: dict[str, int | None]
     interrupted: bool
@@ -46,7 +45,7 @@ class LaunchResult:
 
 def _spawn(name: str, config_path: Path, log) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "services", "service", name, "--config", str(config_path)],
+        [sys.executable, "-m", "irl.services", name, "--config", str(config_path)],
         stdout=log, stderr=log, stdin=subprocess.DEVNULL, start_new_session=True,
     )
 
@@ -174,11 +173,11 @@ def _wait_quiet(progress: Progress, trials, stats, run_id: str, quiet_s=0.5, max
         _pump(progress, trials, stats, run_id, timeout=0.05)
 
 
-def launch(cfg: RunConfig, *, quiet: bool = False, plot: bool = True) -> LaunchResult:
+def launch(cfg: RunConfig, *, quiet: bool = False) -> LaunchResult:
     check_zenoh_configs(cfg)  # a missing or bad Zenoh config file stops us before any process
     rec_dir = Path(cfg.recordings_dir)
     rec_dir.mkdir(parents=True, exist_ok=True)
-    from services.store import reset
+    from irl.services.store import reset
 
     reset(cfg)  # a fresh run: a learner store on disk from now on means a restarted learner
     config_path = rec_dir / f"{cfg.run_id}.config.json"
@@ -233,19 +232,11 @@ def launch(cfg: RunConfig, *, quiet: bool = False, plot: bool = True) -> LaunchR
         signal.signal(signal.SIGINT, signal.default_int_handler)
     failed = {n: c for n, c in codes.items() if c not in (0, None)}
     path = recording_path(cfg)
-    png = None
-    if plot and path.exists():
-        from services import replay
-
-        try:
-            png = replay.plot(replay.load(path))
-        except Exception as e:  # an unfinished file: the run's result still stands
-            print(f"could not plot {path}: {e}", file=sys.stderr)
     if failed and not interrupted:
         raise RuntimeError(f"processes failed: {failed}; see {log_path}")
     if not quiet:
-        print(f"recording {path}" + (f"\nlearning curve {png}" if png else ""), flush=True)
-    return LaunchResult(path, png, len(progress.rewards), codes, interrupted,
+        print(f"recording {path}", flush=True)
+    return LaunchResult(path, len(progress.rewards), codes, interrupted,
                         sup.events if sup else [])
 
 

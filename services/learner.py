@@ -22,17 +22,16 @@ from __future__ import annotations
 import os
 import time
 
-import numpy as np
-
-from core.algorithms import Algorithm, Transition, make_algorithm
-from core.config import RunConfig
-from core.runner import build_plant
-from core.seeding import derive_seeds
-from messages import TransitionMsg
-from services.bus import Bus
-from services.recorder import FLUSH_PERIOD_S
-from services.runtime import StopFlag, setup_logging
-from services.store import LearnerStore, run_files
+from irl.core.algorithms import Transition, make_algorithm
+from irl.core.config import RunConfig
+from irl.core.runner import build_plant
+from irl.core.seeding import derive_seeds
+from irl.core.transitions import TransitionBuilder
+from irl.messages import TransitionMsg
+from irl.services.bus import Bus
+from irl.services.recorder import FLUSH_PERIOD_S
+from irl.services.runtime import StopFlag, setup_logging
+from irl.services.store import LearnerStore, run_files
 
 
 def run(cfg: RunConfig) -> None:
@@ -54,19 +53,6 @@ def run(cfg: RunConfig) -> None:
         bus.close()
 
 
-def _to_transition(m: TransitionMsg, algo: Algorithm) -> Transition | None:
-    """The five the algorithm stores; the labelled family (6.4) takes [L, H] and ln phi^L."""
-    x, u, xn = np.asarray(m.x), np.asarray(m.u), np.asarray(m.x_next)
-    p = algo.plant
-    if x.shape != (p.state_dim,) or xn.shape != (p.state_dim,) or u.shape != (p.action_dim,):
-        return None
-    if not algo.labelled:
-        return Transition(x, u, m.r, xn, m.logphi, m.terminal, m.trial)
-    if m.label is None or m.label_logphi is None or len(m.label) != algo.db.action_dim:
-        return None
-    return Transition(x, np.asarray(m.label), m.r, xn, m.label_logphi, m.terminal, m.trial)
-
-
 def _loop(cfg: RunConfig, bus: Bus, inbox, stop: StopFlag, log) -> None:
     store = LearnerStore(cfg)
     try:
@@ -78,7 +64,7 @@ def _loop(cfg: RunConfig, bus: Bus, inbox, stop: StopFlag, log) -> None:
 def _mcap_transitions(cfg: RunConfig, seqs: dict[str, int] | None = None) -> list[TransitionMsg]:
     """The run's recorded transitions in file order (every segment, unfinished ones too);
     ``seqs`` collects the learner's own last recorded sequence numbers."""
-    from services.replay import iter_messages
+    from irl.services.recordings import iter_messages
 
     out = []
     for path in run_files(cfg):
@@ -97,12 +83,13 @@ def _restore(cfg: RunConfig, bus: Bus, store: LearnerStore, log):
     """The algorithm as the run left it: the checkpoint, then the store's later transitions,
     then (after a restart) the run's MCAP for those the learner never received."""
     plant = build_plant(cfg)
+    build = TransitionBuilder(cfg, plant)
     ck = store.load_checkpoint()
     if ck is not None:
         algo, base, covered = ck["algo"], ck["version_base"], ck["lines"]
         bus._seq.update(ck["seqs"])
     elif cfg.persist.resume:
-        from services.offline import resume_algorithm
+        from irl.services.restore import resume_algorithm
 
         algo = resume_algorithm(cfg.persist.resume, cfg)
         base, covered = algo.n_observed, 0
@@ -132,7 +119,7 @@ def _restore(cfg: RunConfig, bus: Bus, store: LearnerStore, log):
                  "recording", algo.n_observed, len(todo) - len(missed), len(missed))
     lockstep = cfg.clock == "lockstep"
     for m in todo:  # lockstep: the whole intensity again, exactly as the first time
-        tr = _to_transition(m, algo)
+        tr = build.transition(m)
         if tr is not None:
             owed = algo.observe(tr)
             if lockstep:  # realtime drops a superseded step's work anyway
@@ -161,6 +148,7 @@ def _fill_gap(cfg: RunConfig, steps: set[int], lo: int, hi: int, log) -> list[Tr
 
 def _learn(cfg: RunConfig, bus: Bus, inbox, stop: StopFlag, log, store: LearnerStore) -> None:
     algo, base, steps, last_seq = _restore(cfg, bus, store, log)
+    build = TransitionBuilder(cfg, algo.plant)
     lockstep = cfg.clock == "lockstep"
     chunk = cfg.algorithm.minibatch
     plant_time, owed, done = 0.0, 0, 0
@@ -196,7 +184,7 @@ def _learn(cfg: RunConfig, bus: Bus, inbox, stop: StopFlag, log, store: LearnerS
 
     def take(m: TransitionMsg) -> Transition | None:
         """Into the store (flushed) and the database; None for a duplicate or a bad five."""
-        tr = _to_transition(m, algo)
+        tr = build.transition(m)
         if tr is None:
             inbox.reject("transition of wrong shape")
             return None
@@ -222,7 +210,7 @@ def _learn(cfg: RunConfig, bus: Bus, inbox, stop: StopFlag, log, store: LearnerS
                     pending = False
                     maybe_checkpoint()
             continue
-        if _to_transition(msg, algo) is None:  # before it can open a gap in the sequence
+        if build.transition(msg) is None:  # before it can open a gap in the sequence
             inbox.reject("transition of wrong shape")
             continue
         if msg.step in steps:  # had it already (the store, the MCAP, or sent twice)

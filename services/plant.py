@@ -28,14 +28,13 @@ import time
 
 import numpy as np
 
-from core.algorithms import ALGORITHMS
-from core.algorithms.labelled import label_of
-from core.config import RunConfig
-from core.runner import build_plant
-from core.seeding import derive_seeds
-from messages import Action
-from services.bus import Bus, Liveness
-from services.runtime import StopFlag, raise_priority, setup_logging
+from irl.core.config import RunConfig
+from irl.core.plants.base import label_of
+from irl.core.runner import build_plant
+from irl.core.seeding import derive_seeds
+from irl.messages import Action
+from irl.services.bus import Bus, Liveness
+from irl.services.runtime import StopFlag, raise_priority, setup_logging
 
 
 def run(cfg: RunConfig) -> None:
@@ -63,7 +62,7 @@ POLL_S = 0.01  # the longest the plant waits for an action before looking at the
 
 def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log) -> None:
     plant = build_plant(cfg)
-    labelled = ALGORITHMS[cfg.algorithm.name].labelled  # states carry [L, H] only for them
+    labelled = cfg.algorithm.labelled  # states carry [L, H] only for the labelled family
     realtime = cfg.clock == "realtime"
     dt = plant.dt
     guard = cfg.action_guard_ms / 1000.0

@@ -16,11 +16,11 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from core.config import RunConfig
-from core.seeding import derive_seeds
-from messages import TOPICS, key, topic_of
-from services.bus import Bus
-from services.runtime import StopFlag, raise_priority, setup_logging
+from irl.core.config import RunConfig
+from irl.core.seeding import derive_seeds
+from irl.messages import TOPICS, key, topic_of
+from irl.services.bus import Bus
+from irl.services.runtime import StopFlag, raise_priority, setup_logging
 
 FLUSH_PERIOD_S = 0.5
 DRAIN_MAX_S = 2.0  # after the stop request, record what is still in flight for at most this
@@ -33,7 +33,7 @@ def recording_path(cfg: RunConfig) -> Path:
 def segment_path(cfg: RunConfig) -> Path:
     """Where this recorder writes: ``<run>.mcap``, or, restarted after a crash (the file is
     there: a fresh launch removes it first), the next ``<run>.<n>.mcap``, never over a file."""
-    from services.store import run_files
+    from irl.services.store import run_files
 
     files = run_files(cfg)
     base = recording_path(cfg)

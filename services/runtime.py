@@ -8,7 +8,9 @@ import signal
 import sys
 from pathlib import Path
 
-from core.config import RunConfig
+from pydantic import ValidationError
+
+from irl.core.config import ConfigError, RunConfig
 
 
 class StopFlag:
@@ -48,4 +50,22 @@ def setup_logging(process: str) -> logging.Logger:
 
 
 def load_run_config(path: str | Path) -> RunConfig:
-    return RunConfig.model_validate_json(Path(path).read_text())
+    """The run's config JSON as the launcher writes it; ConfigError (one line) if it is
+    missing or invalid."""
+    try:
+        return RunConfig.model_validate_json(Path(path).read_text())
+    except OSError as e:
+        raise ConfigError(f"--config: cannot read {path}: {e.strerror}") from None
+    except ValidationError as e:
+        raise ConfigError(f"--config: {path} is not a run config: {e.errors()[0]['msg']}") from None
+
+
+def run_service(name: str, cfg: RunConfig) -> None:
+    """Run process ``name`` (one of ``irl.messages.SERVICES``) of the run ``cfg`` until it
+    stops."""
+    import importlib
+
+    from irl.services.bus import check_zenoh_configs
+
+    check_zenoh_configs(cfg, [name])
+    importlib.import_module(f"irl.services.{name}").run(cfg)

@@ -22,8 +22,13 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from core.config import RunConfig
-from messages import TransitionMsg
+from irl.core.config import RunConfig
+from irl.messages import TransitionMsg
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be restored (damaged, tampered, another algorithm's): one line."""
+
 
 TRANSITIONS = "transitions.jsonl"
 CHECKPOINT = "checkpoint.pt"

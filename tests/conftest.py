@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from core.config import RunConfig
-from services.profiles import build_config
+from irl.core.config import RunConfig
+from irl.tools.profiles import build_config
 
 
 def free_port_block(n: int = 5) -> int:
@@ -40,7 +40,7 @@ def launch_config(tmp: Path, run_id: str, **overrides) -> RunConfig:
 @pytest.fixture(scope="session")
 def lockstep_recording(tmp_path_factory):
     """One short four-process lockstep IRAWC run, shared by the pipeline and replay tests."""
-    from services.launcher import launch
+    from irl.services.launcher import launch
 
     tmp = tmp_path_factory.mktemp("lockstep")
     cfg = launch_config(tmp, "lock1", **{"stop.trials": 6, "seed": 7})

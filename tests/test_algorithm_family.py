@@ -9,13 +9,13 @@ import pytest
 import torch
 from pydantic import ValidationError
 
-from core.algorithms import IRAWC, SIRAWC, RAWCLambda, Transition
-from core.approximators import DTYPE
-from core.config import AlgorithmConfig, RunConfig
-from core.database import TransitionDatabase
-from core.plants import CartPoleSwingUp
-from core.runner import run_lockstep
-from services.profiles import build_config
+from irl.core.algorithms import IRAWC, SIRAWC, RAWCLambda, Transition
+from irl.core.approximators import DTYPE
+from irl.core.config import AlgorithmConfig, RunConfig
+from irl.core.database import TransitionDatabase
+from irl.core.plants import CartPoleSwingUp
+from irl.core.runner import run_lockstep
+from irl.tools.profiles import build_config
 
 
 def _cfg(name: str, seed: int = 3, **algo) -> RunConfig:

@@ -9,8 +9,8 @@ import json
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from messages import TOPICS
-from services.bus import MAX_PAYLOAD, Inbox
+from irl.messages import TOPICS
+from irl.services.bus import MAX_PAYLOAD, Inbox
 
 RUN = "fuzz"
 
@@ -108,12 +108,12 @@ def test_unknown_schema_version_and_topic_are_rejected_before_decoding():
 
 
 def test_rejections_are_logged_once_then_rate_limited(caplog, monkeypatch):
-    import services.bus as bus
+    import irl.services.bus as bus
 
     clock = [1000.0]
     monkeypatch.setattr(bus.time, "monotonic", lambda: clock[0])
     inbox = Inbox()
-    with caplog.at_level("WARNING", logger="services.bus"):
+    with caplog.at_level("WARNING", logger="irl.services.bus"):
         for _ in range(500):  # a flood within one period: one line
             inbox.reject("oversized")
         clock[0] += bus.REJECT_LOG_PERIOD_S
@@ -136,10 +136,10 @@ def test_a_run_under_a_flood_of_bad_messages_is_unchanged(tmp_path):
 
     import zenoh
 
-    from core.runner import run_lockstep
-    from services.bus import PROCESSES
-    from services.launcher import launch
-    from services.store import read_transitions, store_dir_of
+    from irl.core.runner import run_lockstep
+    from irl.services.bus import PROCESSES
+    from irl.services.launcher import launch
+    from irl.services.store import read_transitions, store_dir_of
     from tests.conftest import launch_config
     from tests.test_pipeline import _Msg, as_tuples
 

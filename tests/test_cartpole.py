@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from core.plants.cartpole import CartPoleParams, CartPoleSwingUp, integrate
+from irl.core.plants.cartpole import CartPoleParams, CartPoleSwingUp, integrate
 
 P = CartPoleParams()
 

@@ -7,7 +7,8 @@ import sys
 
 import pytest
 
-from services.profiles import ConfigError, build_config, parse_set
+from irl.core.config import ConfigError
+from irl.tools.profiles import build_config, parse_set
 
 
 def test_profiles_load_with_table_7_4_values():
@@ -49,7 +50,7 @@ def test_unknown_profile_and_bad_set():
 
 def test_cli_reports_one_line_and_starts_nothing(tmp_path):
     r = subprocess.run(
-        [sys.executable, "-m", "services", "launch", "--set", "algorithm.n1=-3",
+        [sys.executable, "-m", "irl.tools", "launch", "--set", "algorithm.n1=-3",
          "--recordings", str(tmp_path)],
         capture_output=True, text=True, timeout=60,
     )
@@ -59,7 +60,7 @@ def test_cli_reports_one_line_and_starts_nothing(tmp_path):
 
 
 def test_until_off_clears_the_profile_average():
-    from services.profiles import CLEAR
+    from irl.tools.profiles import CLEAR
 
     assert build_config("cartpole-irawc").stop.average == 0.75
     assert build_config("cartpole-irawc", {"stop.average": CLEAR}).stop.average is None

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from core.algorithms.irawc import IRAWC, Reshuffler, bound_G, rho_and_grad_coef
-from core.approximators import ArctanMLP
-from core.config import AlgorithmConfig, RunConfig
-from core.database import TransitionDatabase
-from core.distributions import NormalDistribution
-from core.plants import CartPoleSwingUp
+from irl.core.algorithms.irawc import IRAWC, Reshuffler, bound_G, rho_and_grad_coef
+from irl.core.approximators import ArctanMLP
+from irl.core.config import AlgorithmConfig, RunConfig
+from irl.core.database import TransitionDatabase
+from irl.core.distributions import NormalDistribution
+from irl.core.plants import CartPoleSwingUp
 
 T = torch.float64
 
@@ -127,7 +127,7 @@ def test_G_keeps_theta_in_its_box_under_adversarial_gradients():
 def test_intensity_schedule_is_min_n1_D_n_inf_with_carry():
     cfg = RunConfig(algorithm=AlgorithmConfig(n1=0.25, n_inf=1000))
     algo = IRAWC(cfg, CartPoleSwingUp(), seed=0)
-    from core.algorithms import Transition
+    from irl.core.algorithms import Transition
 
     owed = []
     for _i in range(6000):

@@ -19,13 +19,14 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from core.runner import run_lockstep
-from messages import TOPICS, PlantState
-from services.bus import Bus, Inbox, check_zenoh_configs, zenoh_config, zenoh_config_source
-from services.launcher import launch
-from services.profiles import ConfigError, build_config
-from services.replay import iter_messages
-from services.router import router_config
+from irl.core.config import ConfigError
+from irl.core.runner import run_lockstep
+from irl.messages import TOPICS, PlantState
+from irl.services.bus import Bus, Inbox, check_zenoh_configs, zenoh_config, zenoh_config_source
+from irl.services.launcher import launch
+from irl.services.recordings import iter_messages
+from irl.tools.profiles import build_config
+from irl.tools.router import router_config
 from tests.conftest import free_port_block, launch_config
 from tests.test_pipeline import _Msg, as_tuples, transitions
 
@@ -68,7 +69,7 @@ def deploy_copy(tmp: Path, port: int, certs: Path | None = None) -> Path:
 @contextlib.contextmanager
 def router_process(config: Path, cwd: Path | None = None):
     """``irl router --config config`` until the with-block ends."""
-    proc = subprocess.Popen([sys.executable, "-m", "services", "router", "--config", str(config)],
+    proc = subprocess.Popen([sys.executable, "-m", "irl.tools", "router", "--config", str(config)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd)
     try:
         line = proc.stdout.readline()
@@ -153,7 +154,7 @@ def test_missing_or_bad_config_files_stop_before_anything_starts(tmp_path):
     with pytest.raises(ConfigError, match=r"config field zenoh\.configs\.bogus"):
         build_config("cartpole-irawc", {"zenoh.configs.bogus": str(bad)})
     r = subprocess.run(
-        [sys.executable, "-m", "services", "launch", "--set", f"zenoh.configs.plant={bad}",
+        [sys.executable, "-m", "irl.tools", "launch", "--set", f"zenoh.configs.plant={bad}",
          "--recordings", str(tmp_path / "r")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "zenoh.configs.plant" in r.stderr and not (tmp_path / "r").exists()
@@ -163,7 +164,7 @@ def test_missing_or_bad_config_files_stop_before_anything_starts(tmp_path):
     assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7999"]
     with pytest.raises(ConfigError, match="a router needs"):
         router_config(str(DEPLOY / "embedded.json5"))
-    r = subprocess.run([sys.executable, "-m", "services", "router", "--config", str(bad)],
+    r = subprocess.run([sys.executable, "-m", "irl.tools", "router", "--config", str(bad)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--config" in r.stderr, r.stderr
 
@@ -202,7 +203,7 @@ def test_the_across_hosts_recipe(tmp_path):
            "--recordings", "rec", "--set", "zenoh.config_dir=deploy/zenoh/tls"]
 
     def service(name):
-        return subprocess.Popen([sys.executable, "-m", "services", "service", name, *run],
+        return subprocess.Popen([sys.executable, "-m", "irl.tools", "service", name, *run],
                                 cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                 text=True)
 

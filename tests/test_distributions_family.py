@@ -9,16 +9,16 @@ import pytest
 import torch
 from pydantic import ValidationError
 
-from core.config import DistributionConfig, RunConfig
-from core.distributions import (
+from irl.core.config import DistributionConfig, RunConfig
+from irl.core.distributions import (
     FiniteDistribution,
     LogNormalDistribution,
     NormalDistribution,
     OrderedDistribution,
     make_distribution,
 )
-from core.plants import CartPoleSwingUp
-from core.policy import make_actor, make_policy
+from irl.core.plants import CartPoleSwingUp
+from irl.core.policy import make_actor, make_policy
 
 T = torch.float64
 Z = 5.0  # Monte Carlo tolerance in standard errors; the rng is seeded, so no flakes either way

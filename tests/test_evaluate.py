@@ -7,16 +7,16 @@ import json
 import numpy as np
 import pytest
 
-from core.plants.mimo import MIMOParams, NarendraMIMO
-from services.evaluate import mimo_robustness
-from services.profiles import build_config
+from irl.core.plants.mimo import MIMOParams, NarendraMIMO
+from irl.tools.evaluate import mimo_robustness
+from irl.tools.profiles import build_config
 
 
 def _weights(tmp_path, variance: float = 0.003):
     """A MIMO weights file as irl train writes it (random actor), and a policy with that actor."""
     cfg = build_config("mimo-irawc", {"seed": 4, "distribution.variance": variance})
-    from core.policy import make_policy
-    from core.runner import build_plant
+    from irl.core.policy import make_policy
+    from irl.core.runner import build_plant
 
     policy = make_policy(cfg, build_plant(cfg))
     w = np.random.default_rng(1).normal(0, 0.3, policy.actor.n_params)
@@ -43,7 +43,7 @@ def test_mimo_robustness_table(tmp_path):
 
 
 def test_mimo_gap_columns_price_noise_and_reference(tmp_path):
-    from services.evaluate import mimo_gap
+    from irl.tools.evaluate import mimo_gap
 
     def cells(variance):
         row = mimo_gap([str(_weights(tmp_path, variance)[0])], trials=5).splitlines()[2]

@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.launcher import launch
-from services.profiles import CLEAR
-from services.replay import iter_messages
-from services.store import read_transitions, store_dir_of
+from irl.services.launcher import launch
+from irl.services.recordings import iter_messages
+from irl.services.store import read_transitions, store_dir_of
+from irl.tools.profiles import CLEAR
 from tests.conftest import launch_config
 
 DT = 0.1

@@ -10,8 +10,8 @@ import pytest
 gymnasium = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-from core.plants import PLANTS, make_plant  # noqa: E402
-from core.plants.gym_env import ENV_IDS, PlantEnv  # noqa: E402
+from irl.core.plants import PLANTS, make_plant  # noqa: E402
+from irl.core.plants.gym_env import ENV_IDS, PlantEnv  # noqa: E402
 
 IDS = {"cartpole": "irl/CartPoleSwingUp-v0", "mimo": "irl/NarendraMIMO-v0"}
 

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import torch
 
-from core.algorithms import ADHDP, OLMHDP, Transition, make_algorithm
-from core.approximators import ArctanMLP
-from core.config import AlgorithmConfig, DistributionConfig, RunConfig
-from core.plants import CartPoleSwingUp
-from core.runner import run_lockstep
-from services.profiles import build_config
+from irl.core.algorithms import ADHDP, OLMHDP, Transition, make_algorithm
+from irl.core.approximators import ArctanMLP
+from irl.core.config import AlgorithmConfig, DistributionConfig, RunConfig
+from irl.core.plants import CartPoleSwingUp
+from irl.core.runner import run_lockstep
+from irl.tools.profiles import build_config
 
 T = torch.float64
 

@@ -13,15 +13,15 @@ import pytest
 import torch
 from pydantic import ValidationError
 
-from core.algorithms import IRAWC, IRAWCLambda, SIRAWCLambda, Transition
-from core.algorithms.irawc import rho_and_grad_coef
-from core.algorithms.irawc_lambda import lambda_sequence, upsilon
-from core.approximators import DTYPE
-from core.config import AlgorithmConfig, RunConfig
-from core.distributions import NormalDistribution
-from core.plants import CartPoleSwingUp
-from core.runner import run_lockstep
-from services.profiles import build_config
+from irl.core.algorithms import IRAWC, IRAWCLambda, SIRAWCLambda, Transition
+from irl.core.algorithms.irawc import rho_and_grad_coef
+from irl.core.algorithms.irawc_lambda import lambda_sequence, upsilon
+from irl.core.approximators import DTYPE
+from irl.core.config import AlgorithmConfig, RunConfig
+from irl.core.distributions import NormalDistribution
+from irl.core.plants import CartPoleSwingUp
+from irl.core.runner import run_lockstep
+from irl.tools.profiles import build_config
 
 GAMMA, LAM_MAX, UPS_MAX = 0.95, 0.5, 5.0
 

@@ -8,18 +8,19 @@ import numpy as np
 import pytest
 import torch
 
-from core.algorithms import make_algorithm
-from core.policy import make_policy
-from core.runner import build_plant, run_lockstep
-from core.seeding import derive_seeds
-from services.profiles import build_config
+from irl.core.algorithms import make_algorithm
+from irl.core.plants.base import label_of
+from irl.core.policy import make_policy
+from irl.core.runner import build_plant, run_lockstep
+from irl.core.seeding import derive_seeds
+from irl.tools.profiles import build_config
 
 PROFILES = sorted(p.stem for p in Path("deploy/profiles").glob("*.toml")
                   if p.stem.startswith(("lift-", "mimo-")))
 
 
 def test_labelled_algorithms_need_a_plant_with_labels():
-    from services.profiles import ConfigError
+    from irl.core.config import ConfigError
 
     with pytest.raises(ConfigError, match="labels"):  # at config time, before any process
         build_config("cartpole-irawc", {"algorithm.name": "ilrawc"})
@@ -28,7 +29,7 @@ def test_labelled_algorithms_need_a_plant_with_labels():
 
 
 def test_plant_params_are_checked_by_type_and_range():
-    from services.profiles import ConfigError
+    from irl.core.config import ConfigError
 
     for bad, field in (({"substeps": 0}, "substeps"), ({"dt": -1.0}, "dt"),
                        ({"substeps": "x"}, "substeps"), ({"sbsteps": 5}, "sbsteps")):
@@ -37,7 +38,7 @@ def test_plant_params_are_checked_by_type_and_range():
     with pytest.raises(ConfigError, match="a_scale"):
         build_config("mimo-irawc", {"plant.params": {"a_scale": [1.0]}})
     # a config recorded before plant.params still loads (irl learn / --resume on old files)
-    from core.config import RunConfig
+    from irl.core.config import RunConfig
 
     old = build_config("cartpole-irawc", {}).model_dump(mode="json")
     old["plant"] = {"name": "cartpole", "substeps": 50}
@@ -57,7 +58,7 @@ def test_stored_label_density_is_what_the_loop_recomputes_at_the_acting_theta(al
     for _ in range(5):
         dec = policy.act(x, rng)
         res = plant.step(dec.u)
-        lh, logphi = algo.dist.five(res.info, dec.theta)
+        lh, logphi = algo.dist.stored(label_of(res.info), dec.theta)
         np.testing.assert_array_equal(lh[:6], res.info["label"].astype(np.float32))
         # what the internal loop recomputes from the float32 database at the same theta
         again = algo.dist.log_prob(torch.as_tensor(lh.astype(np.float32)[None]).double(),

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from services import replay
+from irl.services import recordings
 from tests.conftest import free_port_block
 
 
@@ -26,7 +26,7 @@ def _processes_mentioning(text: str) -> list[int]:
 
 
 def test_ctrl_c_stops_cleanly_and_leaves_nothing_behind(tmp_path):
-    cmd = [sys.executable, "-m", "services", "launch", "--profile", "cartpole-rawc",
+    cmd = [sys.executable, "-m", "irl.tools", "launch", "--profile", "cartpole-rawc",
            "--trials", "100000", "--run-id", "sigint1", "--recordings", str(tmp_path),
            "--base-port", str(free_port_block())]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -42,6 +42,6 @@ def test_ctrl_c_stops_cleanly_and_leaves_nothing_behind(tmp_path):
     assert proc.returncode == 130, out
     assert "interrupted" in out
     assert _processes_mentioning(str(tmp_path)) == []
-    rec = replay.load(tmp_path / "sigint1.mcap")
+    rec = recordings.load(tmp_path / "sigint1.mcap")
     assert len(rec.trials) >= 5 and rec.trials[-1].reason == "stopped"
     assert (tmp_path / "sigint1.png").exists()

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.metrics import step_weighted_average
-from core.runner import run_lockstep
-from services.profiles import build_config
+from irl.core.metrics import step_weighted_average
+from irl.core.runner import run_lockstep
+from irl.tools.profiles import build_config
 
 
 def test_irawc_late_trials_earn_clearly_more_than_first_ones():

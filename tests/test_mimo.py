@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from core.plants import PLANTS, make_plant
-from core.plants.mimo import (
+from irl.core.plants import PLANTS, make_plant
+from irl.core.plants.mimo import (
     G_C,
     GAMMA,
     THETA_HIGH,
@@ -264,7 +264,7 @@ def test_features_halve_the_state_and_bad_actions_raise():
 
 
 def test_batched_dynamics_equal_the_step_by_step_equations():
-    from core.plants.mimo import dynamics
+    from irl.core.plants.mimo import dynamics
 
     rng = np.random.default_rng(3)
     Z, U = rng.normal(0, 1, (50, 3)), rng.uniform(-1, 1, (50, 2))
@@ -278,7 +278,7 @@ def test_batched_dynamics_equal_the_step_by_step_equations():
 
 
 def test_model_based_controller_tracks_the_reference():
-    from services.evaluate import model_based_trial
+    from irl.tools.evaluate import model_based_trial
 
     det = MIMOParams(deterministic_reference=True)
     zero = NarendraMIMO(det)

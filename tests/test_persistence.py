@@ -15,15 +15,17 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from core.runner import run_lockstep
-from messages import TOPICS, PlantState
-from services import replay
-from services.bus import Bus
-from services.launcher import _spawn, _stop, launch
-from services.offline import learn, resume_algorithm
-from services.profiles import CLEAR, config_from
-from services.replay import iter_messages
-from services.store import read_transitions, reset, store_dir
+from irl.core.runner import run_lockstep
+from irl.messages import TOPICS, PlantState
+from irl.services import recordings
+from irl.services.bus import Bus
+from irl.services.launcher import _spawn, _stop, launch
+from irl.services.recordings import iter_messages
+from irl.services.restore import resume_algorithm
+from irl.services.store import read_transitions, reset, store_dir
+from irl.tools import replay
+from irl.tools.learn import learn
+from irl.tools.profiles import CLEAR, config_from
 from tests.conftest import free_port_block, launch_config
 
 
@@ -100,7 +102,7 @@ def test_learner_killed_mid_run_loses_nothing_and_stays_exact(tmp_path):
 def killed_recorder(tmp_path_factory):
     """A realtime run whose recorder gets SIGKILL 6 s into control."""
     tmp = tmp_path_factory.mktemp("rkill")
-    cmd = [sys.executable, "-m", "services", "launch", "--profile", "cartpole-rawc",
+    cmd = [sys.executable, "-m", "irl.tools", "launch", "--profile", "cartpole-rawc",
            "--clock", "realtime", "--duration", "60", "--until", "off", "--trials", "100000",
            "--run-id", "rkill", "--recordings", str(tmp), "--base-port", str(free_port_block())]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -147,7 +149,7 @@ def test_recorder_killed_file_reads_and_recovers(killed_recorder, tmp_path):
         assert json.loads(meta["run"]["config"])["run_id"] == "rkill"
     states = list(_states(out))
     assert [s.seq for s in states] == list(range(len(states)))  # the plant's from 0, no gaps
-    assert r.messages == sum(replay.load(path).counts.values())  # all that reached the disk
+    assert r.messages == sum(recordings.load(path).counts.values())  # all that reached the disk
     lost_s = t_kill - states[-1].wall_time  # states go out every 0.1 s: the window lost
     print(f"recovered {r.messages} messages, {len(states)} states; the last one {lost_s:.2f} s "
           f"before the kill (~{round(lost_s / 0.1)} states lost)")
@@ -158,7 +160,7 @@ def test_replay_publish_keeps_the_timing(killed_recorder, tmp_path):
     path, _ = killed_recorder
     src = tmp_path / "src.mcap"
     replay.recover(path, src)
-    cfg = config_from(replay.load(src).config, {"run_id": "republished",
+    cfg = config_from(recordings.load(src).config, {"run_id": "republished",
                                                 "zenoh.base_port": free_port_block()})
     bus = Bus(cfg, "recorder")
     inbox = bus.subscribe("plant/state")
@@ -166,7 +168,7 @@ def test_replay_publish_keeps_the_timing(killed_recorder, tmp_path):
     got = []
     try:
         pub = subprocess.Popen(
-            [sys.executable, "-m", "services", "replay", "publish", str(src), "--speed", "1",
+            [sys.executable, "-m", "irl.tools", "replay", "publish", str(src), "--speed", "1",
              "--run-id", "republished", "--base-port", str(cfg.zenoh.base_port),
              "--wait-for", "recorder", "--topics", "plant/state"],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -192,13 +194,13 @@ def test_replay_publish_keeps_the_timing(killed_recorder, tmp_path):
 def test_replay_publish_rejects_a_file_not_ours(tmp_path):
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"not an mcap file")
-    r = subprocess.run([sys.executable, "-m", "services", "replay", "publish", str(bad)],
+    r = subprocess.run([sys.executable, "-m", "irl.tools", "replay", "publish", str(bad)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "not a readable MCAP recording" in r.stderr
 
 
 def test_offline_learning_gives_the_last_published_weights(lockstep_recording, tmp_path):
-    from services.cli import main
+    from irl.tools.cli import main
 
     _cfg, res = lockstep_recording
     last = _msgs(res.recording, "learner/weights")[-1]
@@ -219,7 +221,7 @@ def test_resume_starts_from_the_recording(lockstep_recording, tmp_path):
         "run_id": "resumed", "recordings_dir": str(tmp_path), "stop.trials": 2,
         "stop.average": CLEAR, "zenoh.base_port": free_port_block(),
         "persist.resume": str(res.recording)})
-    out = launch(new, quiet=True, plot=False)
+    out = launch(new, quiet=True)
     assert out.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     weights = _msgs(out.recording, "learner/weights")
     stats = _msgs(out.recording, "learner/stats")
@@ -250,9 +252,9 @@ def test_a_checkpoint_continues_every_algorithm_exactly(name, tmp_path):
 
     cfg = config_from({}, {"algorithm.name": name, "algorithm.n2": 30, "seed": 2})
     trs = run_lockstep(cfg, keep_transitions=True, max_steps=60).transitions
-    from core.algorithms import make_algorithm
-    from core.runner import build_plant
-    from core.seeding import derive_seeds
+    from irl.core.algorithms import make_algorithm
+    from irl.core.runner import build_plant
+    from irl.core.seeding import derive_seeds
 
     a = make_algorithm(cfg, build_plant(cfg), derive_seeds(2)["learner"])
     for t in trs[:40]:

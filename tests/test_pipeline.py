@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from core.runner import run_lockstep
-from messages import TOPICS, topic_of
-from services.launcher import launch
-from services.profiles import CLEAR
-from services.replay import iter_messages
+from irl.core.runner import run_lockstep
+from irl.messages import TOPICS, topic_of
+from irl.services.launcher import launch
+from irl.services.recordings import iter_messages
+from irl.tools.profiles import CLEAR
 from tests.conftest import launch_config
 
 
@@ -33,7 +33,7 @@ def as_tuples(trs):
 def test_launch_exits_cleanly(lockstep_recording):
     _cfg, res = lockstep_recording
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
-    assert res.trials == 6 and res.plot is not None and res.plot.exists()
+    assert res.trials == 6
 
 
 def test_mcap_has_every_channel_with_its_schema(lockstep_recording):
@@ -103,14 +103,15 @@ class _Msg:
 
 
 def test_replay_summary_and_plot(lockstep_recording, tmp_path):
-    from services import replay
+    from irl.services import recordings
+    from irl.tools import plots, replay
 
     _cfg, res = lockstep_recording
-    rec = replay.load(res.recording)
+    rec = recordings.load(res.recording)
     text = replay.summary_text(rec)
     assert "irl.PlantState" in text and "trials: 6" in text
     assert len(rec.trials) == 6 and sum(rec.steps) == len(transitions(res.recording))
-    png = replay.plot(rec, tmp_path / "curve.png")
+    png = plots.plot_recording(rec, tmp_path / "curve.png")
     assert png.stat().st_size > 10_000
 
 
@@ -131,14 +132,14 @@ def test_every_algorithm_runs_through_the_four_processes(profile, tmp_path):
 
 def test_an_unfinished_recording_still_reads(lockstep_recording, tmp_path):
     """A recorder killed mid-run leaves no summary or footer: what reached the disk reads."""
-    from services import replay
+    from irl.services import recordings
 
     _cfg, res = lockstep_recording
     data = res.recording.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) // 2])
-    rec = replay.load(cut)
-    full = replay.load(res.recording)
+    rec = recordings.load(cut)
+    full = recordings.load(res.recording)
     assert 0 < sum(rec.counts.values()) < sum(full.counts.values())
     assert rec.config["seed"] == 7 and rec.trials == full.trials[: len(rec.trials)]
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.launcher import launch
-from services.profiles import CLEAR
-from services.replay import iter_messages
+from irl.services.launcher import launch
+from irl.services.recordings import iter_messages
+from irl.tools.profiles import CLEAR
 from tests.conftest import launch_config
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from services.results import censored_median, summary_table
+from irl.tools.results import censored_median, summary_table
 
 
 def _runs(*hits_and_trials):
@@ -34,8 +34,8 @@ def test_mimo_second_level_has_the_thesis_figures():
 def test_report_tables_and_plot_from_run_files(tmp_path):
     import json
 
-    from services.profiles import build_config
-    from services.results import report
+    from irl.tools.profiles import build_config
+    from irl.tools.results import report
 
     paths = []
     for seed, n in ((1, 40), (2, 60)):
@@ -60,8 +60,8 @@ def test_report_tables_and_plot_from_run_files(tmp_path):
 def test_runs_of_one_algorithm_with_different_variances_are_told_apart(tmp_path):
     import json
 
-    from services.profiles import build_config
-    from services.results import report
+    from irl.tools.profiles import build_config
+    from irl.tools.results import report
 
     paths = []
     for seed, var in ((1, 0.003), (2, 0.003), (3, 0.001)):

@@ -9,10 +9,10 @@ import pytest
 import torch
 from scipy.stats import multivariate_normal
 
-from core.blend_policy import BlendPDPolicy
-from core.labels import PDLabelDensity
-from core.plants import make_plant
-from core.plants.weightlifting import (
+from irl.core.blend_policy import BlendPDPolicy
+from irl.core.labels import PDLabelDensity
+from irl.core.plants import make_plant
+from irl.core.plants.weightlifting import (
     HALF_PI,
     Weightlifting,
     WeightliftingParams,

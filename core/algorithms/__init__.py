@@ -1,17 +1,17 @@
 """The learning algorithms, one module per table of the thesis, behind one interface."""
 
-from core.algorithms.adhdp import ADHDP
-from core.algorithms.base import Algorithm, Transition
-from core.algorithms.irawc import IRAWC
-from core.algorithms.irawc_lambda import IRAWCLambda
-from core.algorithms.labelled import ILRAWC, SILRAWC, ILRAWCLambda, SILRAWCLambda
-from core.algorithms.olmhdp import OLMHDP
-from core.algorithms.rawc import RAWC
-from core.algorithms.rawc_lambda import RAWCLambda
-from core.algorithms.sirawc import SIRAWC
-from core.algorithms.sirawc_lambda import SIRAWCLambda
-from core.config import RunConfig
-from core.plants import Plant
+from irl.core.algorithms.adhdp import ADHDP
+from irl.core.algorithms.base import Algorithm, Transition
+from irl.core.algorithms.irawc import IRAWC
+from irl.core.algorithms.irawc_lambda import IRAWCLambda
+from irl.core.algorithms.labelled import ILRAWC, SILRAWC, ILRAWCLambda, SILRAWCLambda
+from irl.core.algorithms.olmhdp import OLMHDP
+from irl.core.algorithms.rawc import RAWC
+from irl.core.algorithms.rawc_lambda import RAWCLambda
+from irl.core.algorithms.sirawc import SIRAWC
+from irl.core.algorithms.sirawc_lambda import SIRAWCLambda
+from irl.core.config import RunConfig
+from irl.core.plants import Plant
 
 ALGORITHMS: dict[str, type[Algorithm]] = {
     "rawc": RAWC,  # Table 4.1

@@ -18,10 +18,10 @@ from abc import abstractmethod
 import numpy as np
 import torch
 
-from core.algorithms.base import OneStepAlgorithm, Transition
-from core.approximators import DTYPE
-from core.config import RunConfig
-from core.plants import Plant
+from irl.core.algorithms.base import OneStepAlgorithm, Transition
+from irl.core.approximators import DTYPE
+from irl.core.config import RunConfig
+from irl.core.plants import Plant
 
 
 class OneStepACD(OneStepAlgorithm):

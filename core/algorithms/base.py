@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.approximators import ArctanMLP
-from core.config import RunConfig
-from core.plants import Plant
-from core.policy import make_actor, make_policy_distribution
+from irl.core.approximators import ArctanMLP
+from irl.core.config import RunConfig
+from irl.core.plants import Plant
+from irl.core.policy import make_actor, make_policy_distribution
 
 
 @dataclass(frozen=True)

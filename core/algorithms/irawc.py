@@ -22,9 +22,9 @@ import math
 import numpy as np
 import torch
 
-from core.algorithms.base import Algorithm, Transition
-from core.approximators import DTYPE
-from core.database import TransitionDatabase
+from irl.core.algorithms.base import Algorithm, Transition
+from irl.core.approximators import DTYPE
+from irl.core.database import TransitionDatabase
 
 
 def rho_and_grad_coef(

@@ -62,9 +62,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from core.algorithms.base import Transition
-from core.algorithms.irawc import IRAWC, rho_and_grad_coef
-from core.approximators import DTYPE
+from irl.core.algorithms.base import Transition
+from irl.core.algorithms.irawc import IRAWC, rho_and_grad_coef
+from irl.core.approximators import DTYPE
 
 
 def lambda_sequence(rho: np.ndarray, gamma: float, lam_max: float, ups_max: float) -> np.ndarray:

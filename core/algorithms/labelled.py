@@ -22,18 +22,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from core.algorithms.irawc import IRAWC
-from core.algorithms.irawc_lambda import IRAWCLambda
-from core.algorithms.sirawc import SIRAWC
-from core.algorithms.sirawc_lambda import SIRAWCLambda
-from core.config import RunConfig
-from core.labels import PDLabelDensity
-from core.plants import Plant
-
-
-def label_of(info: dict) -> np.ndarray:
-    """[L_t, H_t] of one step from the plant's info (6.19, 6.20)."""
-    return np.concatenate([info["label"], info["label_states"]])
+from irl.core.algorithms.irawc import IRAWC
+from irl.core.algorithms.irawc_lambda import IRAWCLambda
+from irl.core.algorithms.sirawc import SIRAWC
+from irl.core.algorithms.sirawc_lambda import SIRAWCLambda
+from irl.core.config import RunConfig
+from irl.core.labels import PDLabelDensity
+from irl.core.plants import Plant
 
 
 class LabelPhi:
@@ -53,10 +48,6 @@ class LabelPhi:
 
     def sample(self, theta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         raise TypeError("phi^L is a density of labels: actions are drawn from phi")
-
-    def five(self, info: dict, theta: np.ndarray) -> tuple[np.ndarray, float]:
-        """The stored [L_t, H_t] of a step (from the plant's info) and ln phi^L_t."""
-        return self.stored(label_of(info), theta)
 
     def stored(self, lh, theta: np.ndarray) -> tuple[np.ndarray, float]:
         """[L_t, H_t] as D stores it and ln phi^L_t at the theta the action was drawn with.

@@ -33,11 +33,11 @@ from __future__ import annotations
 
 import torch
 
-from core.algorithms.acd import OneStepACD
-from core.algorithms.irawc import bound_G
-from core.approximators import DTYPE, ArctanMLP
-from core.config import RunConfig
-from core.plants import Plant
+from irl.core.algorithms.acd import OneStepACD
+from irl.core.algorithms.irawc import bound_G
+from irl.core.approximators import DTYPE, ArctanMLP
+from irl.core.config import RunConfig
+from irl.core.plants import Plant
 
 
 class OLMHDP(OneStepACD):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from core.algorithms.base import OneStepAlgorithm, Transition
-from core.approximators import DTYPE
+from irl.core.algorithms.base import OneStepAlgorithm, Transition
+from irl.core.approximators import DTYPE
 
 
 class RAWC(OneStepAlgorithm):

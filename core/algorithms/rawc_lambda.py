@@ -21,9 +21,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from core.algorithms.base import Transition
-from core.algorithms.rawc import RAWC
-from core.approximators import DTYPE
+from irl.core.algorithms.base import Transition
+from irl.core.algorithms.rawc import RAWC
+from irl.core.approximators import DTYPE
 
 
 class RAWCLambda(RAWC):

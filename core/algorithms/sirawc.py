@@ -19,7 +19,7 @@ consecutive control steps must be limited" (6.3, difference 2); Table 7.4 caps i
 
 from __future__ import annotations
 
-from core.algorithms.irawc import IRAWC
+from irl.core.algorithms.irawc import IRAWC
 
 
 class SIRAWC(IRAWC):

@@ -18,8 +18,8 @@ unknown" of (6.14) and bootstraps from V(x_{i+1}).
 
 from __future__ import annotations
 
-from core.algorithms.irawc_lambda import IRAWCLambda
-from core.algorithms.sirawc import SIRAWC
+from irl.core.algorithms.irawc_lambda import IRAWCLambda
+from irl.core.algorithms.sirawc import SIRAWC
 
 
 class SIRAWCLambda(IRAWCLambda, SIRAWC):

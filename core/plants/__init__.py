@@ -5,10 +5,10 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from core.plants.base import Plant, StepResult
-from core.plants.cartpole import CartPoleParams, CartPoleSwingUp
-from core.plants.mimo import MIMOParams, NarendraMIMO
-from core.plants.weightlifting import Weightlifting, WeightliftingParams
+from irl.core.plants.base import Plant, StepResult
+from irl.core.plants.cartpole import CartPoleParams, CartPoleSwingUp
+from irl.core.plants.mimo import MIMOParams, NarendraMIMO
+from irl.core.plants.weightlifting import Weightlifting, WeightliftingParams
 
 # name -> (plant class, its frozen params dataclass)
 PLANTS: dict[str, tuple[type[Plant], type]] = {

@@ -62,3 +62,8 @@ class Plant(ABC):
     @abstractmethod
     def features(self, states: np.ndarray) -> np.ndarray:
         """Normalised approximator inputs for a batch of raw states, shape (..., feature_dim)."""
+
+
+def label_of(info: dict) -> np.ndarray:
+    """[L_t, H_t] of one step from a labelling plant's info (6.19, 6.20)."""
+    return np.concatenate([info["label"], info["label_states"]])

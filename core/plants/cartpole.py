@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from core.plants.base import Plant, StepResult
+from irl.core.plants.base import Plant, StepResult
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,9 @@
 """Any core ``Plant`` as a ``gymnasium.Env`` (the optional ``gym`` extra).
 
-    import core.plants.gym_env  # registers "irl/CartPoleSwingUp-v0", "irl/NarendraMIMO-v0"
+    import irl.core.plants.gym_env  # registers "irl/CartPoleSwingUp-v0", "irl/NarendraMIMO-v0"
     env = gymnasium.make("irl/NarendraMIMO-v0", deterministic_reference=True)
 
-Every plant in ``core.plants.PLANTS`` is registered as ``irl/<ClassName>-v0``; keyword
+Every plant in ``irl.core.plants.PLANTS`` is registered as ``irl/<ClassName>-v0``; keyword
 arguments of ``gymnasium.make`` go to the plant's parameters dataclass. The wrapper is thin:
 observations are the plant's raw states (not ``features``), actions go to the plant unchanged,
 so an action outside the Box gets the thesis's own treatment (clipping and a reward penalty);
@@ -20,7 +20,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from core.plants import PLANTS, CartPoleSwingUp, Plant, make_plant
+from irl.core.plants import PLANTS, CartPoleSwingUp, Plant, make_plant
 
 
 def nominal_action_bounds(plant: Plant) -> tuple[float, float]:
@@ -108,7 +108,7 @@ def register_envs() -> list[str]:
         if eid not in gymnasium.registry:
             gymnasium.register(
                 id=eid,
-                entry_point="core.plants.gym_env:PlantEnv",
+                entry_point="irl.core.plants.gym_env:PlantEnv",
                 kwargs={"plant": name},
                 nondeterministic=False,
             )

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from core.plants.base import Plant, StepResult
+from irl.core.plants.base import Plant, StepResult
 
 # Section 7.4.2: discount and the box of theta kept by G_j(g, theta) (g_j inside [-1, 1],
 # max{g_j, 0.1} below it, min{g_j, -0.1} above it): profiles map these onto AlgorithmConfig's

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from core.plants.base import Plant, StepResult
+from irl.core.plants.base import Plant, StepResult
 
 HALF_PI = 0.5 * math.pi
 

@@ -31,8 +31,8 @@ def _digest(arrays) -> str:
 
 def hashes(profile: str) -> dict[str, str]:
     """The transitions' and the weights' hashes of ``profile`` at seed 1 after STEPS steps."""
-    from core.runner import run_lockstep
-    from services.profiles import build_config
+    from irl.core.runner import run_lockstep
+    from irl.tools.profiles import build_config
 
     cfg = build_config(profile, {"seed": 1})
     res = run_lockstep(cfg, keep_transitions=True, max_steps=STEPS)

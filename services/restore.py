@@ -1,4 +1,4 @@
-"""Learning from a recording: ``irl learn FILE`` and the start of a resumed run.
+"""Learning from a recording: the start of a resumed run, and ``irl learn FILE``'s computation.
 
 ``relearn`` runs the recorded run's algorithm, built from the recording's config and learner
 seed, on the recorded transitions in their recorded order, each with the whole intensity of its
@@ -10,26 +10,23 @@ run starts from the recording it resumed (``persist.resume``), recursively.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from core.algorithms import Algorithm, make_algorithm
-from core.config import RunConfig
-from core.runner import build_plant
-from messages import PolicyWeights, TransitionMsg
+from irl.core.algorithms import Algorithm, make_algorithm
+from irl.core.config import RunConfig
+from irl.core.runner import build_plant
+from irl.core.transitions import TransitionBuilder
+from irl.messages import PolicyWeights, TransitionMsg
+from irl.services.recordings import check_recording, iter_messages
 
 
 def recording_config(path: str | Path) -> tuple[RunConfig, dict]:
-    from services.replay import _check_ours
-
-    rec = _check_ours(Path(path))
+    rec = check_recording(path)
     return RunConfig.model_validate(rec.config), rec.seeds
 
 
 def recorded(path: str | Path, run_id: str):
     """(transitions deduplicated by step, last PolicyWeights) of the recording, in file order."""
-    from services.replay import iter_messages
-
     trs: dict[int, TransitionMsg] = {}
     last: PolicyWeights | None = None
     for suffix, m in iter_messages(Path(path), {"explorer/transition", "learner/weights"}):
@@ -43,10 +40,9 @@ def recorded(path: str | Path, run_id: str):
 
 
 def _learn_all(algo: Algorithm, msgs) -> None:
-    from services.learner import _to_transition
-
+    build = TransitionBuilder(algo.cfg, algo.plant)
     for m in msgs:
-        tr = _to_transition(m, algo)
+        tr = build.transition(m)
         if tr is not None:
             algo.update(algo.observe(tr))
 
@@ -75,7 +71,7 @@ def resume_algorithm(path: str | Path, cfg: RunConfig, depth: int = 0) -> Algori
     """The algorithm at the end of a recording, for a run that continues it: the learner's
     final checkpoint beside the recording when it covers every recorded transition (exact,
     whatever the clock), else ``relearn`` with the actor set to the last published weights."""
-    from services.store import load_checkpoint, store_dir_of
+    from irl.services.store import load_checkpoint, store_dir_of
 
     path = Path(path)
     src_cfg, _ = recording_config(path)
@@ -93,29 +89,3 @@ def resume_algorithm(path: str | Path, cfg: RunConfig, depth: int = 0) -> Algori
             algo.actor.set_flat(last.weights)
     algo.cfg, algo.a = cfg, cfg.algorithm  # the new run's settings from here on
     return algo
-
-
-def learn(path: str | Path, extra_updates: int = 0) -> dict:
-    """``irl learn``: the weights (actor and critic) the recording's transitions teach."""
-    algo, cfg, last = relearn(path)
-    done = 0
-    while done < extra_updates:
-        n = algo.update(min(cfg.algorithm.minibatch * 32, extra_updates - done))
-        if n == 0:
-            break
-        done += n
-    db = getattr(algo, "db", None)
-    return {
-        "recording": str(path), "run_id": cfg.run_id, "algorithm": algo.name,
-        "transitions": algo.n_observed, "db_size": len(db) if db is not None else 0,
-        "extra_updates": done, "total_updates": algo.total_updates,
-        "equals_last_published": bool(last is not None and done == 0
-                                      and last.weights == algo.actor.get_flat().tolist()),
-        "actor": algo.actor.get_flat().tolist(), "critic": algo.critic.get_flat().tolist(),
-    }
-
-
-def write_weights(result: dict, out: str | Path) -> Path:
-    out = Path(out)
-    out.write_text(json.dumps(result))
-    return out

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from core.metrics import step_weighted_average, step_weighted_curve, trials_to_threshold
-from services.replay import save_figure
+from irl.core.metrics import step_weighted_average, step_weighted_curve, trials_to_threshold
+from irl.tools.plots import save_figure
 
 
 def load_run(path: Path) -> dict:

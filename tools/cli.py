@@ -1,4 +1,5 @@
-"""The ``irl`` command."""
+"""The ``irl`` command: run a controller (launch, service, router), read and replay its
+recordings, learn and train offline, report results. One function per subcommand."""
 
 from __future__ import annotations
 
@@ -7,8 +8,11 @@ import sys
 import time
 from pathlib import Path
 
-from services.profiles import CLEAR, DEFAULT_PROFILE, ConfigError, build_config, parse_set
-from services.replay import RecordingError
+from irl.core.config import ConfigError
+from irl.messages import SERVICES
+from irl.services.recordings import RecordingError
+from irl.services.store import CheckpointError
+from irl.tools.profiles import CLEAR, DEFAULT_PROFILE, build_config, config_from, parse_set
 
 
 def _average(v: str):
@@ -42,6 +46,19 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """The ``irl`` command: parse, run the subcommand, answer a bad input with one line."""
+    a = parser().parse_args(argv)
+    try:
+        COMMANDS[a.cmd](a)
+    except (ConfigError, FileNotFoundError, RecordingError, CheckpointError) as e:
+        print(f"irl: error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except RuntimeError as e:  # a service failed to start or died; the launcher stopped the rest
+        print(f"irl: error: {e}", file=sys.stderr)
+        sys.exit(1)
+
+
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="irl", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
 
@@ -104,7 +121,7 @@ def main(argv: list[str] | None = None) -> None:
 
     p = sub.add_parser("service", help="run one process of a run (the launcher does; so do "
                        "you, one process per command, to spread a run over hosts)")
-    p.add_argument("name", choices=["plant", "explorer", "learner", "recorder"])
+    p.add_argument("name", choices=SERVICES)
     p.add_argument("--config", help="the run's config JSON (as the launcher writes it); "
                    "without it, the run options below build it")
     _add_run_args(p)
@@ -117,97 +134,112 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--listen", nargs="+", metavar="ENDPOINT",
                    help="listen on these endpoints instead of the file's, e.g. tcp/0.0.0.0:7447")
 
-    a = ap.parse_args(argv)
-    try:
-        if a.cmd == "launch" and a.resume:
-            from services.offline import recording_config
-            from services.profiles import config_from
+    return ap
 
-            src, _ = recording_config(a.resume)
-            o = _run_overrides(a)
-            o["run_id"] = a.run_id or f"{src.run_id[:44]}-r{time.strftime('%Y%m%d-%H%M%S')}"
-            o["persist.resume"] = str(Path(a.resume).resolve())
-            cfg = config_from(src.model_dump(mode="json"), o)
-            from services.launcher import launch
 
-            res = launch(cfg, quiet=a.quiet)
-            sys.exit(130 if res.interrupted else 0)
-        elif a.cmd == "launch":
-            o = _run_overrides(a)
-            if a.run_id is None:
-                base = build_config(a.profile, o).run_id
-                o["run_id"] = f"{base}-{time.strftime('%Y%m%d-%H%M%S')}"
-            else:
-                o["run_id"] = a.run_id
-            cfg = build_config(a.profile, o)
-            from services.launcher import launch
+# -- the subcommands, one function each ----------------------------------------------------
 
-            res = launch(cfg, quiet=a.quiet)
-            sys.exit(130 if res.interrupted else 0)
-        elif a.cmd == "learn":
-            from services.offline import learn, write_weights
 
-            res = learn(a.file, a.extra_updates)
-            out = a.out or str(Path(a.file).with_suffix("")) + ".weights.json"
-            write_weights(res, out)
-            print(f"{out}: {res['algorithm']} after {res['transitions']} transitions "
-                  f"(database {res['db_size']}), {res['extra_updates']} extra updates"
-                  + ("; actor equals the last published weights"
-                     if res["equals_last_published"] else ""))
-        elif a.cmd == "train":
-            from services.train import train_many
+def _launch(a: argparse.Namespace) -> None:
+    """``irl launch``: the four processes; then the recording's learning curve beside it."""
+    from irl.services.launcher import launch
 
-            o = _run_overrides(a)
-            cfgs = [build_config(prof, {**o, "seed": seed if seed is not None else a.seed})
-                    for prof in a.profiles or [a.profile] for seed in a.seeds or [None]]
-            train_many(cfgs, a.out, a.jobs)
-        elif a.cmd == "results":
-            from services.results import report
+    o = _run_overrides(a)
+    if a.resume:  # a new run continuing a recording: its config, with the flags applied
+        from irl.services.restore import recording_config
 
-            print(report(a.runs, a.plot, threshold=a.threshold, first=a.first, window=a.window))
-        elif a.cmd == "evaluate":
-            from services.evaluate import mimo_gap, mimo_robustness
+        src, _ = recording_config(a.resume)
+        o["run_id"] = a.run_id or f"{src.run_id[:44]}-r{time.strftime('%Y%m%d-%H%M%S')}"
+        o["persist.resume"] = str(Path(a.resume).resolve())
+        cfg = config_from(src.model_dump(mode="json"), o)
+    else:
+        o["run_id"] = a.run_id or \
+            f"{build_config(a.profile, o).run_id}-{time.strftime('%Y%m%d-%H%M%S')}"
+        cfg = build_config(a.profile, o)
+    res = launch(cfg, quiet=a.quiet)
+    if res.recording.exists():
+        from irl.services import recordings
+        from irl.tools import plots
 
-            if a.what == "mimo-gap":
-                print(mimo_gap(a.weights))
-            else:
-                print(mimo_robustness(a.weights, plants=a.plants))
-        elif a.cmd == "replay":
-            from services import replay
+        try:
+            png = plots.plot_recording(recordings.load(res.recording))
+            if not a.quiet:
+                print(f"learning curve {png}", flush=True)
+        except Exception as e:  # an unfinished file: the run's result still stands
+            print(f"could not plot {res.recording}: {e}", file=sys.stderr)
+    sys.exit(130 if res.interrupted else 0)
 
-            if a.replay_cmd == "summary":
-                print(replay.summary_text(replay.load(a.file)))
-            elif a.replay_cmd == "recover":
-                r = replay.recover(a.file, a.out)
-                print(f"{r.out}: {r.messages} messages, {r.channels} channels, {r.schemas} "
-                      f"schemas, {r.metadata} metadata"
-                      + (" (the source was finished already)" if r.complete else ""))
-            elif a.replay_cmd == "publish":
-                replay.publish(a.file, speed=a.speed, run_id=a.run_id, base_port=a.base_port,
-                               wait_for=a.wait_for, topics=set(a.topics) if a.topics else None)
-            else:
-                print(replay.plot(replay.load(a.file), a.out))
-        elif a.cmd == "service":
-            import importlib
 
-            from services.bus import check_zenoh_configs
-            from services.runtime import load_run_config
+def _learn(a: argparse.Namespace) -> None:
+    from irl.tools.learn import learn, write_weights
 
-            if a.config is not None:
-                cfg = load_run_config(a.config)
-            elif a.run_id is None:
-                raise ConfigError("service: give --config, or --run-id with the run options")
-            else:
-                cfg = build_config(a.profile, {**_run_overrides(a), "run_id": a.run_id})
-            check_zenoh_configs(cfg, [a.name])
-            importlib.import_module(f"services.{a.name}").run(cfg)
-        elif a.cmd == "router":
-            from services.router import serve
+    res = learn(a.file, a.extra_updates)
+    out = a.out or str(Path(a.file).with_suffix("")) + ".weights.json"
+    write_weights(res, out)
+    print(f"{out}: {res['algorithm']} after {res['transitions']} transitions "
+          f"(database {res['db_size']}), {res['extra_updates']} extra updates"
+          + ("; actor equals the last published weights" if res["equals_last_published"] else ""))
 
-            serve(a.config, a.listen)
-    except (ConfigError, FileNotFoundError, RecordingError) as e:
-        print(f"irl: error: {e}", file=sys.stderr)
-        sys.exit(2)
-    except RuntimeError as e:  # a service failed to start or died; the launcher stopped the rest
-        print(f"irl: error: {e}", file=sys.stderr)
-        sys.exit(1)
+
+def _train(a: argparse.Namespace) -> None:
+    from irl.tools.train import train_many
+
+    o = _run_overrides(a)
+    cfgs = [build_config(prof, {**o, "seed": seed if seed is not None else a.seed})
+            for prof in a.profiles or [a.profile] for seed in a.seeds or [None]]
+    train_many(cfgs, a.out, a.jobs)
+
+
+def _results(a: argparse.Namespace) -> None:
+    from irl.tools.results import report
+
+    print(report(a.runs, a.plot, threshold=a.threshold, first=a.first, window=a.window))
+
+
+def _evaluate(a: argparse.Namespace) -> None:
+    from irl.tools.evaluate import mimo_gap, mimo_robustness
+
+    if a.what == "mimo-gap":
+        print(mimo_gap(a.weights))
+    else:
+        print(mimo_robustness(a.weights, plants=a.plants))
+
+
+def _replay(a: argparse.Namespace) -> None:
+    from irl.services import recordings
+    from irl.tools import plots, replay
+
+    if a.replay_cmd == "summary":
+        print(replay.summary_text(recordings.check_recording(a.file)))
+    elif a.replay_cmd == "recover":
+        r = replay.recover(a.file, a.out)
+        print(f"{r.out}: {r.messages} messages, {r.channels} channels, {r.schemas} "
+              f"schemas, {r.metadata} metadata"
+              + (" (the source was finished already)" if r.complete else ""))
+    elif a.replay_cmd == "publish":
+        replay.publish(a.file, speed=a.speed, run_id=a.run_id, base_port=a.base_port,
+                       wait_for=a.wait_for, topics=set(a.topics) if a.topics else None)
+    else:
+        print(plots.plot_recording(recordings.check_recording(a.file), a.out))
+
+
+def _service(a: argparse.Namespace) -> None:
+    from irl.services.runtime import load_run_config, run_service
+
+    if a.config is not None:
+        cfg = load_run_config(a.config)
+    elif a.run_id is None:
+        raise ConfigError("service: give --config, or --run-id with the run options")
+    else:
+        cfg = build_config(a.profile, {**_run_overrides(a), "run_id": a.run_id})
+    run_service(a.name, cfg)
+
+
+def _router(a: argparse.Namespace) -> None:
+    from irl.tools.router import serve
+
+    serve(a.config, a.listen)
+
+
+COMMANDS = {"launch": _launch, "learn": _learn, "train": _train, "results": _results,
+            "evaluate": _evaluate, "replay": _replay, "service": _service, "router": _router}

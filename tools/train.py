@@ -10,9 +10,9 @@ import json
 import time
 from pathlib import Path
 
-from core.config import RunConfig
-from core.metrics import step_weighted_curve
-from core.runner import run_lockstep
+from irl.core.config import RunConfig
+from irl.core.metrics import step_weighted_curve
+from irl.core.runner import run_lockstep
 
 
 def train_many(cfgs: list[RunConfig], out_dir: str | Path, jobs: int = 1) -> list[Path]:
@@ -72,7 +72,7 @@ def train(cfg: RunConfig, out_dir: str | Path, duration_s: float | None = None) 
 
 
 def _plot(stem: Path, cfg: RunConfig, rows: list[list]) -> None:
-    from services.replay import plot_curve
+    from irl.tools.plots import plot_curve
 
     plot_curve([r[1] for r in rows], [r[0] for r in rows], cfg.model_dump(mode="json"),
                stem.with_suffix(".png"))

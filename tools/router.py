@@ -17,7 +17,7 @@ from pathlib import Path
 
 import zenoh
 
-from services.profiles import ConfigError
+from irl.core.config import ConfigError
 
 
 def router_config(path: str, listen: list[str] | None = None) -> zenoh.Config:

@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from core.plants import make_plant
-from core.plants.mimo import MIMOParams, NarendraMIMO, dynamics, reference
-from services.profiles import config_from
+from irl.core.plants import make_plant
+from irl.core.plants.mimo import MIMOParams, NarendraMIMO, dynamics, reference
+from irl.tools.profiles import config_from
 
 
 def _trial(plant: NarendraMIMO, policy, seed: int = 0,
@@ -41,7 +41,7 @@ def _trial(plant: NarendraMIMO, policy, seed: int = 0,
 
 def _load(path: str):
     """(config, policy with the learned actor, the file's content) of a MIMO weights file."""
-    from core.policy import make_policy
+    from irl.core.policy import make_policy
 
     d = json.loads(Path(path).read_text())
     cfg = config_from(d["config"])

@@ -8,17 +8,13 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from core.config import RunConfig
+from irl.core.config import ConfigError, RunConfig
+from irl.deploy import PROFILE_DIR
 
-PROFILE_DIR = Path(__file__).resolve().parent.parent / "deploy" / "profiles"
 DEFAULT_PROFILE = "cartpole-irawc"
 
 
 CLEAR = object()  # an override value that removes the profile's setting (back to default)
-
-
-class ConfigError(ValueError):
-    """A bad profile or command-line value; the message names the field."""
 
 
 def resolve_profile(name_or_path: str) -> Path:

@@ -1,0 +1,111 @@
+"""Reading MCAP recordings of a run: their config, channels, counts, trials and messages,
+decoded with the shared models. The learner reads its run's recording through this after a
+restart and to resume; the replay tools (``irl.tools.replay``) read every file through it."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, make_reader
+from pydantic import ValidationError
+
+from irl.messages import TrialEvent, topic_of
+
+
+class RecordingError(ValueError):
+    """Not an MCAP recording of an irl run (or a bad request about one): a one-line error."""
+
+
+@dataclass
+class Recording:
+    path: Path
+    config: dict = field(default_factory=dict)
+    seeds: dict = field(default_factory=dict)
+    channels: dict[str, str] = field(default_factory=dict)  # topic -> schema name
+    counts: Counter = field(default_factory=Counter)
+    trials: list[TrialEvent] = field(default_factory=list)  # end events, in order
+
+    @property
+    def rewards(self) -> list[float]:
+        return [t.total_reward for t in self.trials]
+
+    @property
+    def steps(self) -> list[int]:
+        return [t.steps for t in self.trials]
+
+
+def raw_messages(f):
+    """(schema, channel, message) in file order; an unfinished file (a crashed recorder: no
+    summary or footer) is read record by record as far as it is intact."""
+    try:
+        yield from make_reader(f).iter_messages()
+    except McapError:
+        f.seek(0)
+        try:
+            yield from NonSeekingReader(f).iter_messages(log_time_order=False)
+        except Exception:  # any damage in the tail (short read, bad chunk) ends the read
+            return
+
+
+def iter_messages(path: Path, topics: set[str] | None = None):
+    """(topic, model instance) for every message, decoded with the shared models."""
+    with open(path, "rb") as f:
+        for _schema, channel, message in raw_messages(f):
+            t = topic_of(channel.topic)
+            if t is None or (topics is not None and t.suffix not in topics):
+                continue
+            try:
+                yield t.suffix, t.model.model_validate_json(message.data)
+            except ValidationError:  # not a message of ours (the recorder validates: none)
+                continue
+
+
+def load(path: str | Path) -> Recording:
+    path = Path(path)
+    rec = Recording(path)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        try:
+            for meta in reader.iter_metadata():
+                if meta.name == "run":
+                    rec.config = json.loads(meta.metadata["config"])
+                    rec.seeds = json.loads(meta.metadata["seeds"])
+            summary = reader.get_summary()
+        except McapError:  # unfinished: counts and config come from the messages below
+            summary = None
+        if summary is not None:
+            schemas = summary.schemas
+            for ch in summary.channels.values():
+                rec.channels[ch.topic] = schemas[ch.schema_id].name if ch.schema_id else ""
+            if summary.statistics:
+                for ch_id, n in summary.statistics.channel_message_counts.items():
+                    rec.counts[summary.channels[ch_id].topic] = n
+    for suffix, msg in iter_messages(path, None if summary is None else {"plant/trial"}):
+        if summary is None:
+            rec.counts[f"irl/{msg.run_id}/{suffix}"] += 1
+            rec.channels.setdefault(f"irl/{msg.run_id}/{suffix}", "")
+            if suffix == "recorder/meta":
+                rec.config, rec.seeds = msg.config, msg.seeds
+        if suffix == "plant/trial" and msg.kind == "end":
+            rec.trials.append(msg)
+    return rec
+
+
+def check_recording(path: str | Path) -> Recording:
+    """The recording at ``path``, or a one-line error: missing, not an MCAP file, or not a
+    recording of an irl run."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no such recording: {path}")
+    try:
+        rec = load(path)
+    except Exception as e:
+        raise RecordingError(f"{path} is not a readable MCAP recording: {e}") from None
+    if not rec.config or not any(topic_of(t) for t in rec.channels):
+        raise RecordingError(f"{path} is not a recording of an irl run "
+                            "(no run config or irl topics)")
+    return rec

@@ -1,0 +1,3 @@
+from irl.tools.cli import main
+
+main()
