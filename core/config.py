@@ -6,9 +6,22 @@ and section 7.2.2 for the Cart-Pole Swing-Up.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PositiveFloat,
+    TypeAdapter,
+    ValidationError,
+    model_validator,
+)
+
+from irl.core.plants.cartpole import CartPoleParams
+from irl.core.plants.mimo import MIMOParams
+from irl.core.plants.weightlifting import WeightliftingParams
+from irl.messages.topics import Process
 
 
 class ConfigError(ValueError):
@@ -19,30 +32,36 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class PlantConfig(_Strict):
-    """Which plant, and any of its parameters (the fields of its params dataclass:
-    core/plants/cartpole.CartPoleParams, weightlifting.WeightliftingParams, mimo.MIMOParams)."""
+class _PlantBase(_Strict):
+    @property
+    def dt(self) -> float:
+        """The control period [s of plant time]: ``params.dt``."""
+        return self.params.dt
 
-    name: Literal["cartpole", "weightlifting", "mimo"] = "cartpole"
-    params: dict[str, Any] = Field(
-        default_factory=dict, description="plant parameters, e.g. {substeps = 50} (cartpole)"
-    )
 
-    @model_validator(mode="before")
-    @classmethod
-    def _migrate(cls, data: Any) -> Any:
-        """Configs recorded before ``params``: the cart-pole's ``substeps`` moves into it."""
-        if isinstance(data, dict) and "substeps" in data:
-            data = dict(data)
-            data["params"] = {"substeps": data.pop("substeps"), **data.get("params", {})}
-        return data
+class CartPolePlant(_PlantBase):
+    """The Cart-Pole Swing-Up (7.2, B.1); ``params``: core/plants/cartpole.CartPoleParams."""
 
-    @model_validator(mode="after")
-    def _params(self) -> PlantConfig:
-        from irl.core.plants import plant_params  # the plants do not import the config
+    name: Literal["cartpole"] = "cartpole"
+    params: CartPoleParams = CartPoleParams()
 
-        plant_params(self.name, self.params)  # raises ValueError naming a bad field
-        return self
+
+class WeightliftingPlant(_PlantBase):
+    """Robot Weightlifting (7.3, B.2); ``params``: core/plants/weightlifting.WeightliftingParams."""
+
+    name: Literal["weightlifting"] = "weightlifting"
+    params: WeightliftingParams = WeightliftingParams()
+
+
+class MIMOPlant(_PlantBase):
+    """Narendra's MIMO (7.4, B.3); ``params``: core/plants/mimo.MIMOParams."""
+
+    name: Literal["mimo"] = "mimo"
+    params: MIMOParams = MIMOParams()
+
+
+# Which plant, and its parameters typed by that plant's own params dataclass.
+PlantConfig = Annotated[CartPolePlant | WeightliftingPlant | MIMOPlant, Field(discriminator="name")]
 
 
 _DIST_PARAMS: dict[str, tuple[str, ...]] = {
@@ -100,14 +119,13 @@ class DistributionConfig(_Strict):
         return {p: getattr(self, p) for p in _DIST_PARAMS[self.kind]}
 
 
-LABELLED = ("ilrawc", "ilrawc_lambda", "silrawc", "silrawc_lambda")  # section 6.4
+MINIBATCH_DEFAULT = 32  # sample gradients per evaluation point of the internal loop
 
 
-class AlgorithmConfig(_Strict):
-    name: Literal[
-        "rawc", "rawc_lambda", "sirawc", "irawc", "adhdp", "olmhdp",
-        "irawc_lambda", "sirawc_lambda", "ilrawc", "ilrawc_lambda", "silrawc", "silrawc_lambda",
-    ] = "irawc"
+class _AlgorithmBase(_Strict):
+    """What every algorithm takes: the discount, the two approximators and their steps."""
+
+    labelled: ClassVar[bool] = False  # the labelled family of 6.4 stores [L, H] in place of u
     gamma: float = Field(0.95, gt=0, lt=1, description="discount (7.2.2)")
     hidden_actor: int = Field(20, ge=1, description="M^theta")
     hidden_critic: int = Field(40, ge=1, description="M^V (AD-HDP: M^Q of its Q, Table 7.8)")
@@ -115,46 +133,160 @@ class AlgorithmConfig(_Strict):
     beta_critic: float = Field(
         1e-3, gt=0, description="beta^V, step per sample (AD-HDP: beta^Q, Table 7.8)"
     )
-    n_inf: int = Field(1000, ge=0, description="max absolute intensity of the internal loop")
-    n1: float = Field(0.25, ge=0, description="max intensity relative to #D")
-    rho_b: float = Field(5.0, gt=0, description="upper bound b of rho (7.1.2)")
+
+    @property
+    def theta_box(self) -> tuple[float, float] | None:
+        """The box of theta that G of (7.1) keeps the actor in; None: no G."""
+        return None
+
+
+class _Bounded(_AlgorithmBase):
+    """Algorithms whose actor step goes through G of (7.1)."""
+
     theta_low: float = Field(-10.0, description="box of theta for G (7.2.2)")
     theta_high: float = Field(10.0, description="box of theta for G (7.2.2)")
     g_c: float = Field(0.2, gt=0, description="c of G (7.1)")
+
+    @property
+    def theta_box(self) -> tuple[float, float]:
+        return self.theta_low, self.theta_high
+
+    @model_validator(mode="after")
+    def _box(self) -> _Bounded:
+        if self.theta_low >= self.theta_high:
+            raise ValueError("theta_low must be below theta_high")
+        return self
+
+
+class RAWCConfig(_AlgorithmBase):
+    """RAWC, Table 4.1."""
+
+    name: Literal["rawc"] = "rawc"
+
+
+class RAWCLambdaConfig(_AlgorithmBase):
+    """RAWC(lambda), Table 4.2."""
+
+    name: Literal["rawc_lambda"] = "rawc_lambda"
     lam: float = Field(
         0.5, ge=0, le=1, description="lambda of RAWC(lambda)'s traces (Table 4.2); 7.1: 0.5"
     )
-    n2: int = Field(2000, ge=1, description="SIRAWC: events kept, the n2 most recent (7.1.3)")
+
+
+class IRAWCConfig(_Bounded):
+    """IRAWC, Table 7.2: the intensive internal loop over the whole database."""
+
+    name: Literal["irawc"] = "irawc"
+    n_inf: int = Field(1000, ge=0, description="max absolute intensity of the internal loop")
+    n1: float = Field(0.25, ge=0, description="max intensity relative to #D")
+    rho_b: float = Field(5.0, gt=0, description="upper bound b of rho (7.1.2)")
     minibatch: int = Field(
-        32, ge=1, description="sample gradients evaluated at one point; 1 = per-sample loop"
+        MINIBATCH_DEFAULT, ge=1,
+        description="sample gradients evaluated at one point; 1 = the per-sample loop",
     )
+
+
+class _SemiIntensive(_Bounded):
+    n2: int = Field(2000, ge=1, description="events kept in D, the n2 most recent (7.1.3)")
+
+
+class _Lambda(_Bounded):
     lambda_max: float = Field(
         0.5, ge=0, lt=1,
-        description="IRAWC(lambda): lambda_max, bound of every lambda_i (6.2, (6.15)); 7.1: 0.5",
+        description="lambda_max, bound of every lambda_i (6.2, (6.15)); 7.1: 0.5",
     )
     upsilon_max: float = Field(
-        5.0, gt=0,
-        description="IRAWC(lambda): Upsilon_max, bound of Upsilon_i (6.2, (6.15)); 7.1: 5",
+        5.0, gt=0, description="Upsilon_max, bound of Upsilon_i (6.2, (6.15)); 7.1: 5"
     )
-    # On-Line Modeling HDP's model networks (Tables 7.6, 7.7, 7.8) and the ACDs' action input.
-    hidden_r: int = Field(40, ge=1, description="M^R of R~ (2.4), OLM-HDP; Table 7.8: 40")
-    hidden_s: int = Field(40, ge=1, description="M^S of S~ (2.5), OLM-HDP; Table 7.8: 40")
-    beta_r: float = Field(0.01, gt=0, description="beta^R of R~, OLM-HDP; Table 7.8: 0.01")
-    beta_s: float = Field(0.01, gt=0, description="beta^S of S~, OLM-HDP; Table 7.8: 0.01")
+
+
+class SIRAWCConfig(_SemiIntensive, IRAWCConfig):
+    """SIRAWC, Table 6.1 / 7.1.3: IRAWC on the n2 most recent events."""
+
+    name: Literal["sirawc"] = "sirawc"
+
+
+class IRAWCLambdaConfig(_Lambda, IRAWCConfig):
+    """IRAWC(lambda), 6.1-6.2 / 7.1.3."""
+
+    name: Literal["irawc_lambda"] = "irawc_lambda"
+
+
+class SIRAWCLambdaConfig(_SemiIntensive, _Lambda, IRAWCConfig):
+    """SIRAWC(lambda), 6.3 / 7.1.3."""
+
+    name: Literal["sirawc_lambda"] = "sirawc_lambda"
+
+
+class ILRAWCConfig(IRAWCConfig):
+    """ILRAWC, 6.4 / Table 7.9: IRAWC on labels."""
+
+    labelled: ClassVar[bool] = True
+    name: Literal["ilrawc"] = "ilrawc"
+
+
+class ILRAWCLambdaConfig(IRAWCLambdaConfig):
+    """ILRAWC(lambda), 6.4 with the lambda-estimators of 6.1-6.2."""
+
+    labelled: ClassVar[bool] = True
+    name: Literal["ilrawc_lambda"] = "ilrawc_lambda"
+
+
+class SILRAWCConfig(SIRAWCConfig):
+    """SILRAWC, 6.3 + 6.4."""
+
+    labelled: ClassVar[bool] = True
+    name: Literal["silrawc"] = "silrawc"
+
+
+class SILRAWCLambdaConfig(SIRAWCLambdaConfig):
+    """SILRAWC(lambda), 6.3 + 6.4 with the lambda-estimators."""
+
+    labelled: ClassVar[bool] = True
+    name: Literal["silrawc_lambda"] = "silrawc_lambda"
+
+
+class _ACD(_Bounded):
     action_scale: float = Field(
         5.0, gt=0, description="assumed std of u as an input of Q, R~, S~ (7.1; not in 7.8)"
     )
 
-    @property
-    def labelled(self) -> bool:
-        """The labelled family of 6.4: D stores labels [L, H] in place of u."""
-        return self.name in LABELLED
 
-    @model_validator(mode="after")
-    def _box(self) -> AlgorithmConfig:
-        if self.theta_low >= self.theta_high:
-            raise ValueError("theta_low must be below theta_high")
-        return self
+class ADHDPConfig(_ACD):
+    """Randomized AD-HDP, Table 7.5."""
+
+    name: Literal["adhdp"] = "adhdp"
+
+
+class OLMHDPConfig(_ACD):
+    """On-Line Modeling HDP, Table 7.6, with its model networks R~ (2.4) and S~ (2.5)."""
+
+    name: Literal["olmhdp"] = "olmhdp"
+    hidden_r: int = Field(40, ge=1, description="M^R of R~ (2.4); Table 7.8: 40")
+    hidden_s: int = Field(40, ge=1, description="M^S of S~ (2.5); Table 7.8: 40")
+    beta_r: float = Field(0.01, gt=0, description="beta^R of R~; Table 7.8: 0.01")
+    beta_s: float = Field(0.01, gt=0, description="beta^S of S~; Table 7.8: 0.01")
+
+
+# The one list of algorithms: each name's config model. The registry of implementations
+# (core/algorithms/__init__.py) is checked against it.
+ALGORITHM_CONFIGS: dict[str, type[_AlgorithmBase]] = {
+    m.model_fields["name"].default: m
+    for m in (RAWCConfig, RAWCLambdaConfig, SIRAWCConfig, IRAWCConfig, ADHDPConfig, OLMHDPConfig,
+              IRAWCLambdaConfig, SIRAWCLambdaConfig, ILRAWCConfig, ILRAWCLambdaConfig,
+              SILRAWCConfig, SILRAWCLambdaConfig)
+}
+ALGORITHM_NAMES: tuple[str, ...] = tuple(ALGORITHM_CONFIGS)
+LABELLED: tuple[str, ...] = tuple(n for n, m in ALGORITHM_CONFIGS.items() if m.labelled)  # 6.4
+
+# One model per algorithm, chosen by ``name``: a field the chosen algorithm does not take is
+# an error that names it.
+AlgorithmConfig = Annotated[
+    RAWCConfig | RAWCLambdaConfig | SIRAWCConfig | IRAWCConfig | ADHDPConfig | OLMHDPConfig
+    | IRAWCLambdaConfig | SIRAWCLambdaConfig | ILRAWCConfig | ILRAWCLambdaConfig
+    | SILRAWCConfig | SILRAWCLambdaConfig,
+    Field(discriminator="name"),
+]
 
 
 class StopConfig(_Strict):
@@ -165,7 +297,7 @@ class StopConfig(_Strict):
     )
 
     def reached(self, rewards: list[float], steps: list[int]) -> bool:
-        """The trial-count or average-reinforcement stop condition (SPEC-NOTES 14)."""
+        """The trial-count or average-reinforcement stop condition (spec-deviations 14)."""
         if self.trials is not None and len(rewards) >= self.trials:
             return True
         if self.average is None or len(rewards) < 10:
@@ -183,7 +315,7 @@ class ZenohConfig(_Strict):
         None, description="a directory of per-process Zenoh configs <process>.json5; a process "
         "without one falls back to config_file"
     )
-    configs: dict[Literal["plant", "explorer", "learner", "recorder", "launcher"], str] = Field(
+    configs: dict[Process, str] = Field(
         default_factory=dict, description="per-process Zenoh config files, before config_dir"
     )
     control_qos: bool = Field(
@@ -225,13 +357,19 @@ class SuperviseConfig(_Strict):
         return self.enabled if self.enabled is not None else clock == "realtime"
 
 
+CONFIG_VERSION = 2  # 2: one model per algorithm and per plant (the tagged unions above)
+
+
 class RunConfig(_Strict):
+    config_version: int = Field(
+        CONFIG_VERSION, description="the layout of this config; older ones are migrated"
+    )
     run_id: str = Field("run", pattern=r"^[A-Za-z0-9_-]{1,64}$")
     seed: int = Field(1, ge=0)
     clock: Literal["lockstep", "realtime"] = "lockstep"
-    plant: PlantConfig = PlantConfig()
+    plant: PlantConfig = CartPolePlant()
     distribution: DistributionConfig = DistributionConfig()
-    algorithm: AlgorithmConfig = AlgorithmConfig()
+    algorithm: AlgorithmConfig = IRAWCConfig()
     stop: StopConfig = StopConfig(trials=150)
     zenoh: ZenohConfig = ZenohConfig()
     recordings_dir: str = "recordings"
@@ -244,11 +382,42 @@ class RunConfig(_Strict):
     )
     supervise: SuperviseConfig = SuperviseConfig()
 
+    @model_validator(mode="before")
+    @classmethod
+    def _default_names(cls, data: Any) -> Any:
+        """The tagged unions' defaults: a plant without a name is the cart-pole, an
+        algorithm without one IRAWC (as the defaults of the whole config are)."""
+        if isinstance(data, dict):
+            data = dict(data)
+            for part, name in (("plant", "cartpole"), ("algorithm", "irawc")):
+                if isinstance(data.get(part), dict):
+                    data[part] = {"name": name, **data[part]}
+        return data
+
+    @classmethod
+    def from_recorded(cls, data: dict[str, Any]) -> RunConfig:
+        """A config as a recording holds it, of any ``config_version``. Before version 2 the
+        algorithm config was one flat model of every algorithm's hyperparameters (dumped
+        whole), so the fields the recorded algorithm never read are dropped; older still,
+        the cart-pole's ``substeps`` stood beside ``plant.params``."""
+        data = dict(data)
+        if data.get("config_version", 1) < 2:
+            plant = dict(data.get("plant", {}))
+            if "substeps" in plant:
+                plant["params"] = {"substeps": plant.pop("substeps"), **plant.get("params", {})}
+            data["plant"] = plant
+            algo = {"name": "irawc", **data.get("algorithm", {})}
+            if (model := ALGORITHM_CONFIGS.get(algo["name"])) is not None:
+                algo = {k: v for k, v in algo.items() if k in model.model_fields}
+            data["algorithm"] = algo
+            data["config_version"] = CONFIG_VERSION
+        return cls.model_validate(data)
+
     @model_validator(mode="after")
     def _fits(self) -> RunConfig:
         """The labelled family (6.4) needs a plant that reports labels and phi = N(theta,
         sigma^2 I): checked here, before any process starts."""
-        if self.algorithm.name in LABELLED:
+        if self.algorithm.labelled:
             from irl.core.plants import PLANTS
 
             if not PLANTS[self.plant.name][0].has_labels:
@@ -259,3 +428,28 @@ class RunConfig(_Strict):
                 raise ValueError(f"algorithm {self.algorithm.name!r} needs distribution.kind "
                                  "'normal' with one variance (phi = N(theta, sigma^2 I))")
         return self
+
+
+def algorithm_config(name: str = "irawc", **fields: Any) -> _AlgorithmBase:
+    """The config model of algorithm ``name`` with ``fields`` set (validated)."""
+    return TypeAdapter(AlgorithmConfig).validate_python({"name": name, **fields})
+
+
+def error_line(e: ValidationError) -> str:
+    """A config's validation error as one line naming the field: ``algorithm.n2``, not the
+    tagged union's ``algorithm.irawc.n2``."""
+    err = e.errors()[0]
+    loc = [str(x) for x in err["loc"]]
+    got = err.get("input")
+    more = f" (and {e.error_count() - 1} more)" if e.error_count() > 1 else ""
+    if err["type"] == "union_tag_invalid":  # an unknown plant or algorithm name
+        ctx = err.get("ctx", {})
+        return (f"config field {'.'.join(loc)}.name: unknown {loc[-1]} {ctx.get('tag')!r}; "
+                f"known: {ctx.get('expected_tags')}")
+    tag = loc.pop(1) if len(loc) > 1 and loc[0] in ("plant", "algorithm") else None
+    field = ".".join(loc) or "(config)"
+    if err["type"] in ("extra_forbidden", "unexpected_keyword_argument") and tag:
+        msg = f"not a parameter of {loc[0]} {tag!r}"
+    else:
+        msg = err["msg"].removeprefix("Value error, ")
+    return f"config field {field}: {msg} (got {got!r}){more}"

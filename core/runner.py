@@ -15,7 +15,7 @@ import numpy as np
 
 from irl.core.algorithms import Algorithm, Transition, make_algorithm
 from irl.core.config import RunConfig
-from irl.core.plants import Plant, make_plant
+from irl.core.plants import build_plant
 from irl.core.plants.base import label_of
 from irl.core.policy import make_policy
 from irl.core.seeding import derive_seeds
@@ -37,12 +37,8 @@ class RunResult:
     transitions: list[Transition] = field(default_factory=list)
     algorithm: Algorithm | None = None
     max_abs_theta: float = 0.0  # largest |theta(x; w)| the explorer acted on
-    steps_theta_outside: int = 0  # actions drawn with theta outside the G box
+    steps_theta_outside: int = 0  # actions drawn with theta outside the G box (if any)
     steps: int = 0
-
-
-def build_plant(cfg: RunConfig) -> Plant:
-    return make_plant(cfg.plant.name, **cfg.plant.params)
 
 
 def run_lockstep(
@@ -61,6 +57,7 @@ def run_lockstep(
     algo = make_algorithm(cfg, plant, seeds["learner"])
     policy = make_policy(cfg, plant)
     build = TransitionBuilder(cfg, plant)
+    box = cfg.algorithm.theta_box  # G's box of theta, where the algorithm has one
     rng = np.random.default_rng(seeds["explorer"])
     out = RunResult(algorithm=algo)
     if cfg.stop.trials is None and cfg.stop.average is None and max_steps is None:
@@ -75,10 +72,9 @@ def run_lockstep(
             policy.actor.set_flat(algo.actor.get_flat())
             dec = policy.act(x, rng)
             out.max_abs_theta = max(out.max_abs_theta, float(np.max(np.abs(dec.theta))))
-            a = cfg.algorithm
-            out.steps_theta_outside += bool(
-                np.any(dec.theta < a.theta_low) or np.any(dec.theta > a.theta_high)
-            )
+            if box is not None:
+                out.steps_theta_outside += bool(np.any(dec.theta < box[0]) or
+                                                np.any(dec.theta > box[1]))
             res = plant.step(dec.u)
             label = label_of(res.info) if build.labelled else None  # 6.4: [L_t, H_t]
             five = build.five(policy, x, dec, res.reward, res.obs, res.terminated, trial, label)

@@ -11,7 +11,7 @@ from pydantic import ValidationError
 
 from irl.core.algorithms import IRAWC, SIRAWC, RAWCLambda, Transition
 from irl.core.approximators import DTYPE
-from irl.core.config import AlgorithmConfig, RunConfig
+from irl.core.config import RunConfig, algorithm_config
 from irl.core.database import TransitionDatabase
 from irl.core.plants import CartPoleSwingUp
 from irl.core.runner import run_lockstep
@@ -19,7 +19,7 @@ from irl.tools.profiles import build_config
 
 
 def _cfg(name: str, seed: int = 3, **algo) -> RunConfig:
-    return RunConfig(seed=seed, algorithm=AlgorithmConfig(name=name, **algo))
+    return RunConfig(seed=seed, algorithm=algorithm_config(name=name, **algo))
 
 
 def _weights(res) -> tuple[torch.Tensor, torch.Tensor]:
@@ -177,7 +177,8 @@ def test_sirawc_learns_from_the_window_only():
     (IRAWC, which keeps everything, picks it up)."""
     out = {}
     for cls, name in ((SIRAWC, "sirawc"), (IRAWC, "irawc")):
-        algo = cls(_cfg(name, n2=50, n_inf=10), CartPoleSwingUp(), seed=0)
+        window = {"n2": 50} if name == "sirawc" else {}
+        algo = cls(_cfg(name, n_inf=10, **window), CartPoleSwingUp(), seed=0)
         for i in range(150):
             algo.observe(_tr(i, r=math.nan if i < 100 else 0.5))  # no update: fill D first
         assert algo.update(400) == 400
@@ -199,9 +200,9 @@ def test_sirawc_intensity_is_min_n1_D_n_inf_with_D_at_most_n2(n2, cap):
 
 def test_sirawc_is_irawc_while_the_window_is_not_full():
     """Same seed and parameters: until D holds n2 events, SIRAWC is IRAWC step for step."""
-    kw = dict(n_inf=10, minibatch=1, n2=10**6)
+    kw = dict(n_inf=10, minibatch=1)
     a = run_lockstep(_cfg("irawc", **kw), max_steps=150)
-    b = run_lockstep(_cfg("sirawc", **kw), max_steps=150)
+    b = run_lockstep(_cfg("sirawc", **kw, n2=10**6), max_steps=150)
     for wa, wb in zip(_weights(a), _weights(b), strict=True):
         assert torch.equal(wa, wb)
 
@@ -210,11 +211,11 @@ def test_sirawc_is_irawc_while_the_window_is_not_full():
 
 
 def test_config_fields_and_profiles_carry_table_7_4():
-    a = AlgorithmConfig()
-    assert (a.lam, a.n2) == (0.5, 2000)
-    for bad in ({"lam": 1.5}, {"lam": -0.1}, {"n2": 0}):
+    assert (algorithm_config("rawc_lambda").lam, algorithm_config("sirawc").n2) == (0.5, 2000)
+    for name, bad in (("rawc_lambda", {"lam": 1.5}), ("rawc_lambda", {"lam": -0.1}),
+                      ("sirawc", {"n2": 0})):
         with pytest.raises(ValidationError):
-            AlgorithmConfig(**bad)
+            algorithm_config(name, **bad)
     rl = build_config("cartpole-rawc-lambda")
     assert (rl.algorithm.name, rl.algorithm.beta_actor, rl.algorithm.beta_critic,
             rl.algorithm.lam, rl.stop.trials, rl.stop.average) == (

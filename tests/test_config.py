@@ -59,6 +59,50 @@ def test_cli_reports_one_line_and_starts_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []  # no config, no log, no recording: nothing started
 
 
+def test_a_field_of_another_algorithm_is_refused_with_one_line(tmp_path):
+    """One model per algorithm: ``n2`` (SIRAWC's window) on an IRAWC run is an error naming
+    the field, not silently ignored."""
+    with pytest.raises(ConfigError, match=r"algorithm\.n2: not a parameter of algorithm 'irawc'"):
+        build_config("cartpole-irawc", {"algorithm.n2": 5})
+    assert build_config("cartpole-sirawc", {"algorithm.n2": 5}).algorithm.n2 == 5
+    r = subprocess.run(
+        [sys.executable, "-m", "irl.tools", "launch", "--profile", "cartpole-irawc", "--set",
+         "algorithm.n2=5", "--recordings", str(tmp_path)],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "algorithm.n2" in r.stderr, r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_every_plant_parameter_is_typed_in_its_plant_model():
+    """plant.params is the plant's own params dataclass, validated once: typed fields (the
+    control period among them), an unknown one named."""
+    from irl.core.plants.cartpole import CartPoleParams
+    from irl.core.plants.weightlifting import WeightliftingParams
+
+    cfg = build_config("cartpole-irawc", {"plant.params": {"dt": 0.01}})
+    assert isinstance(cfg.plant.params, CartPoleParams) and cfg.plant.dt == 0.01
+    lift = build_config("lift-ilrawc")
+    assert isinstance(lift.plant.params, WeightliftingParams)
+    with pytest.raises(ConfigError, match=r"plant\.params\.subteps: not a parameter"):
+        build_config("cartpole-irawc", {"plant.params": {"subteps": 5}})
+
+
+def test_recorded_configs_of_the_flat_algorithm_model_still_load():
+    """Before config_version 2 every algorithm's hyperparameters were dumped: those the
+    recorded algorithm never read are dropped, the rest kept."""
+    from irl.core.config import RunConfig
+
+    old = build_config("cartpole-rawc").model_dump(mode="json")
+    del old["config_version"]
+    old["algorithm"].update(n2=2000, minibatch=32, theta_low=-10.0, lambda_max=0.5)
+    new = RunConfig.from_recorded(old)
+    assert new.algorithm == build_config("cartpole-rawc").algorithm
+    with pytest.raises(ValueError, match="n2"):
+        RunConfig.model_validate(old)
+
+
 def test_until_off_clears_the_profile_average():
     from irl.tools.profiles import CLEAR
 

@@ -12,7 +12,7 @@ import torch
 
 from irl.core.algorithms import ADHDP, OLMHDP, Transition, make_algorithm
 from irl.core.approximators import ArctanMLP
-from irl.core.config import AlgorithmConfig, DistributionConfig, RunConfig
+from irl.core.config import DistributionConfig, RunConfig, algorithm_config
 from irl.core.plants import CartPoleSwingUp
 from irl.core.runner import run_lockstep
 from irl.tools.profiles import build_config
@@ -67,7 +67,7 @@ def test_input_vjp_matches_autograd_and_finite_differences():
 
 
 def _algo(cls, name: str, **kw):
-    cfg = RunConfig(algorithm=AlgorithmConfig(name=name, **kw))
+    cfg = RunConfig(algorithm=algorithm_config(name=name, **kw))
     algo = cls(cfg, CartPoleSwingUp(), seed=0)
     rng = np.random.default_rng(4)
     for net in _nets(algo):  # output layers away from 0: every gradient non-zero
@@ -217,13 +217,13 @@ def _push_up(net: ArctanMLP, u_col: int) -> None:
 def test_G_keeps_the_actors_output_bounded(cls, name, net):
     """A critic (AD-HDP) or reward model (OLM-HDP) that always asks for more u, kept fixed by
     tiny steps: with G, A(x) settles just above the box's top 10; without G it runs away."""
-    tiny = dict(beta_critic=1e-12, beta_r=1e-12, beta_s=1e-12)
+    tiny = dict(beta_critic=1e-12, **(dict(beta_r=1e-12, beta_s=1e-12) if name == "olmhdp" else {}))
     rng = np.random.default_rng(5)
     trs = [tr for _ in range(100) for tr in _transitions(rng)]
     probe = torch.as_tensor(CartPoleSwingUp().features(np.stack([t.x for t in trs[:100]])))
     peaks, final = [], []
     for high in (10.0, 1e9):
-        cfg = RunConfig(algorithm=AlgorithmConfig(
+        cfg = RunConfig(algorithm=algorithm_config(
             name=name, beta_actor=0.01, theta_low=-high, theta_high=high, **tiny))
         algo = cls(cfg, CartPoleSwingUp(), seed=0)
         _push_up(getattr(algo, net), algo.plant.feature_dim)
@@ -276,7 +276,7 @@ def test_profiles_load_with_table_7_8_values():
 
 def test_acds_need_a_normal_phi():
     cfg = RunConfig(
-        algorithm=AlgorithmConfig(name="adhdp"),
+        algorithm=algorithm_config(name="adhdp"),
         distribution=DistributionConfig(kind="lognormal", sigma=0.5),
     )
     with pytest.raises(ValueError, match="normal"):

@@ -1,6 +1,7 @@
 """IRAWC(lambda) and SIRAWC(lambda) (6.1, 6.2, 7.1.3): the lambdas of (6.15), the sequential
-estimate q-hat* of (6.14) against the batch q* of (6.9), importance sampling (3.11)-(3.13) and
-Proposition 8, the ring database's successors, profiles and short runs."""
+estimate q-hat* of (6.14) (its literal recursion against the vectorised form, its mean against
+the batch q* of (6.9)), importance sampling (3.11)-(3.13) and Proposition 8, the ring
+database's successors, profiles and short runs."""
 
 from __future__ import annotations
 
@@ -14,10 +15,16 @@ import torch
 from pydantic import ValidationError
 
 from irl.core.algorithms import IRAWC, IRAWCLambda, SIRAWCLambda, Transition
-from irl.core.algorithms.irawc import rho_and_grad_coef
-from irl.core.algorithms.irawc_lambda import lambda_sequence, upsilon
+from irl.core.algorithms.estimators import rho_and_grad_coef
+from irl.core.algorithms.irawc_lambda import (
+    chain_td,
+    lambda_sequence,
+    lambdas_literal,
+    q_hat_literal,
+    upsilon,
+)
 from irl.core.approximators import DTYPE
-from irl.core.config import AlgorithmConfig, RunConfig
+from irl.core.config import RunConfig, algorithm_config
 from irl.core.distributions import NormalDistribution
 from irl.core.plants import CartPoleSwingUp
 from irl.core.runner import run_lockstep
@@ -27,24 +34,10 @@ GAMMA, LAM_MAX, UPS_MAX = 0.95, 0.5, 5.0
 
 
 def _cfg(name: str, seed: int = 3, **algo) -> RunConfig:
-    return RunConfig(seed=seed, algorithm=AlgorithmConfig(name=name, **algo))
+    return RunConfig(seed=seed, algorithm=algorithm_config(name=name, **algo))
 
 
 # ---- lambda_i of (6.15) ---------------------------------------------------------------------
-
-
-def _lambdas_literal(rho: np.ndarray, gamma: float, lam_max: float, ups_max: float) -> np.ndarray:
-    """(6.15) one K at a time: a^K = c^K gamma rho_{i+K+1}, lambda = min{lambda_max,
-    (Upsilon_max - b^K) / a^K} (at least 0), c^{K+1} = a^K lambda, b^{K+1} = b^K + c^{K+1}.
-    a^K = 0 follows a lambda of 0 here (rho > 0): b^K is at Upsilon_max, lambda stays 0."""
-    lam, c = [], rho[0]
-    b = c
-    for K in range(len(rho) - 1):
-        a = c * gamma * rho[K + 1]
-        lam.append(max(0.0, min(lam_max, (ups_max - b) / a)) if a > 0 else 0.0)
-        c = a * lam[-1]
-        b += c
-    return np.array(lam)
 
 
 def test_lambdas_of_6_15_bound_upsilon_and_follow_the_pattern_of_6_2():
@@ -57,7 +50,7 @@ def test_lambdas_of_6_15_bound_upsilon_and_follow_the_pattern_of_6_2():
     assert (lam >= 0).all() and (lam <= LAM_MAX).all()
     capped = 0
     for row, lrow in zip(rho, lam, strict=True):
-        np.testing.assert_allclose(lrow, _lambdas_literal(row, GAMMA, LAM_MAX, UPS_MAX),
+        np.testing.assert_allclose(lrow, lambdas_literal(row, GAMMA, LAM_MAX, UPS_MAX),
                                    rtol=0, atol=1e-12)
         ups = upsilon(row, lrow, GAMMA)  # Upsilon_i^K, K = 0..10
         assert (ups <= UPS_MAX * (1 + 1e-12)).all()  # never above Upsilon_max
@@ -77,6 +70,41 @@ def test_lambdas_of_6_15_bound_upsilon_and_follow_the_pattern_of_6_2():
     assert (lambda_sequence(rho, GAMMA, LAM_MAX, math.inf) == LAM_MAX).all()
     # rho_i alone at Upsilon_max: nothing of the future may be added
     assert (lambda_sequence(np.array([[5.0, 1.0, 1.0]]), GAMMA, LAM_MAX, 5.0) == 0).all()
+
+
+# ---- q-hat* of (6.14): the literal recursion against the vectorised form ---------------------
+
+
+@pytest.mark.parametrize(("lam_max", "ups_max"), [(LAM_MAX, UPS_MAX), (0.8, UPS_MAX),
+                                                  (LAM_MAX, math.inf)])
+def test_literal_recursion_of_6_14_and_vectorised_chain_td_agree(lam_max, ups_max):
+    """Random chains in the padded layout of Chains: d_i = q-hat*_i - V(x_i) and the number of
+    levels of ``chain_td`` (all draws at once) and of ``q_hat_literal`` ((6.14), (6.10) as a
+    recursion, (6.15) one K at a time) agree to 1e-10 relative, in float64."""
+    rng = np.random.default_rng(11)
+    B, D = 4000, 9
+    depth = np.minimum(rng.geometric(1.0 - lam_max, B) - 1 + rng.integers(0, 3, B), D)
+    depth[:50] = 0
+    k = np.arange(D + 1)
+    held = k <= depth[:, None]  # levels 0..depth of each draw; 0 past them (as _chain pads)
+    rho = np.exp(rng.normal(0.2, 0.8, (B, D + 1))).clip(0.02, 5.0)
+    rho[rng.random((B, D + 1)) < 0.1] = 5.0  # at the bound b
+    r, Vn = rng.normal(0, 1, (B, D + 1)), rng.normal(0, 3, (B, D + 1))
+    V0 = rng.normal(0, 3, B)
+    terminal = (k == depth[:, None]) & (rng.random(B) < 0.3)[:, None]  # only the last level
+    boot = np.where(terminal, 0.0, GAMMA)
+    rho, r, Vn, boot = (np.where(held, a, 0.0) for a in (rho, r, Vn, boot))
+    live = k[:-1] < depth[:, None]
+    xi = np.where(live, rng.random((B, D)), 1.0)
+    d, levels = chain_td(V0, Vn, rho, r, boot, xi, live, GAMMA, lam_max, ups_max)
+    lit = [q_hat_literal(V0[s], Vn[s], rho[s], r[s], terminal[s], xi[s, : depth[s]], GAMMA,
+                         lam_max, ups_max) for s in range(B)]
+    np.testing.assert_allclose(d, [q for q, _ in lit], rtol=1e-10, atol=0)
+    assert levels.tolist() == [n for _, n in lit]
+    assert (levels > 2).sum() > 200 and (levels == 1).sum() > 500  # deep and shallow draws
+    if ups_max < math.inf:  # some recursions stop at a lambda below lambda_max
+        lam = lambda_sequence(rho, GAMMA, lam_max, ups_max)
+        assert ((lam > 0) & (lam < lam_max) & live).sum() > 100
 
 
 # ---- q-hat* of (6.14) against q* of (6.9) on a fixed database ---------------------------------
@@ -179,7 +207,7 @@ def test_mean_of_sequential_q_hat_is_the_batch_q_star(ups_max):
         for k in range(len(traj)):
             tail = ev[k:]
             rho = np.array([e.rho for e in tail])
-            lam = _lambdas_literal(rho, GAMMA, LAM_MAX, ups_max) if len(tail) > 1 else None
+            lam = lambdas_literal(rho, GAMMA, LAM_MAX, ups_max) if len(tail) > 1 else None
             q_star = _batch_q_star(tail, lam, ups_max)
             if ups_max > 1e6 and lam is not None:
                 assert (lam == LAM_MAX).all()
@@ -297,11 +325,11 @@ def test_sirawc_lambda_successors_in_the_ring():
 
 
 def test_config_fields_and_profiles_carry_table_7_4():
-    a = AlgorithmConfig()
+    a = algorithm_config("irawc_lambda")
     assert (a.lambda_max, a.upsilon_max) == (0.5, 5.0)
     for bad in ({"lambda_max": 1.0}, {"lambda_max": -0.1}, {"upsilon_max": 0.0}):
         with pytest.raises(ValidationError):
-            AlgorithmConfig(**bad)
+            algorithm_config("irawc_lambda", **bad)
     il = build_config("cartpole-irawc-lambda")
     ia = il.algorithm
     assert (ia.name, ia.beta_actor, ia.beta_critic, ia.n_inf, ia.n1, ia.lambda_max,

@@ -9,9 +9,10 @@ import pytest
 import torch
 
 from irl.core.algorithms import make_algorithm
+from irl.core.plants import build_plant
 from irl.core.plants.base import label_of
 from irl.core.policy import make_policy
-from irl.core.runner import build_plant, run_lockstep
+from irl.core.runner import run_lockstep
 from irl.core.seeding import derive_seeds
 from irl.tools.profiles import build_config
 
@@ -42,7 +43,8 @@ def test_plant_params_are_checked_by_type_and_range():
 
     old = build_config("cartpole-irawc", {}).model_dump(mode="json")
     old["plant"] = {"name": "cartpole", "substeps": 50}
-    assert RunConfig.model_validate(old).plant.params == {"substeps": 50}
+    del old["config_version"]  # recorded before versions
+    assert RunConfig.from_recorded(old).plant.params.substeps == 50
 
 
 @pytest.mark.parametrize("alg", ["ilrawc", "ilrawc_lambda", "silrawc", "silrawc_lambda"])

@@ -17,14 +17,16 @@ equations and the reference's phase (``model_based_trial``).
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
+import dataclasses
 
 import numpy as np
+from pydantic import ValidationError
 
-from irl.core.plants import make_plant
+from irl.core.config import ConfigError, RunConfig, error_line
 from irl.core.plants.mimo import MIMOParams, NarendraMIMO, dynamics, reference
-from irl.tools.profiles import config_from
+from irl.tools.files import not_of_kind, read_json
+
+WEIGHTS_JSON = "a `.weights.json` of `irl train`"
 
 
 def _trial(plant: NarendraMIMO, policy, seed: int = 0,
@@ -41,14 +43,23 @@ def _trial(plant: NarendraMIMO, policy, seed: int = 0,
 
 def _load(path: str):
     """(config, policy with the learned actor, the file's content) of a MIMO weights file."""
-    from irl.core.policy import make_policy
-
-    d = json.loads(Path(path).read_text())
-    cfg = config_from(d["config"])
+    d = read_json(path, WEIGHTS_JSON)
+    try:
+        cfg = RunConfig.from_recorded(d["config"])
+        actor = np.asarray(d["actor"], dtype=float)
+    except ValidationError as e:
+        raise ConfigError(f"{path} is not {WEIGHTS_JSON}: {error_line(e)}") from None
+    except (KeyError, TypeError, ValueError) as e:
+        raise not_of_kind(path, WEIGHTS_JSON, e) from None
     if cfg.plant.name != "mimo":
-        raise ValueError(f"{path}: not a MIMO run ({cfg.plant.name})")
-    policy = make_policy(cfg, make_plant("mimo", **cfg.plant.params))
-    policy.actor.set_flat(np.asarray(d["actor"]))
+        raise ConfigError(f"{path}: not a MIMO run ({cfg.plant.name})")
+    from irl.core.policy import make_policy  # torch: only once the file is good
+
+    policy = make_policy(cfg, NarendraMIMO(cfg.plant.params))
+    try:
+        policy.actor.set_flat(actor)
+    except ValueError as e:  # weights of another actor
+        raise not_of_kind(path, WEIGHTS_JSON, e) from None
     return cfg, policy, d
 
 
@@ -58,7 +69,7 @@ def mimo_robustness(paths: list[str], levels=(0.0, 0.05, 0.1, 0.2), plants: int 
              "worst plant |", "|---|---|---|---|"]
     for p in paths:
         cfg, policy, d = _load(p)
-        nominal = MIMOParams(**{**cfg.plant.params, "deterministic_reference": True})
+        nominal = dataclasses.replace(cfg.plant.params, deterministic_reference=True)
         rng = np.random.default_rng(seed)
         for rel in levels:
             params = [nominal] if rel == 0 else [nominal.perturbed(rng, rel) for _ in range(plants)]
@@ -108,7 +119,7 @@ def mimo_gap(paths: list[str], trials: int = 20, seed: int = 0) -> str:
         cfg, policy, d = _load(p)
         cells = []
         for det in (True, False):
-            plant = NarendraMIMO(MIMOParams(**{**cfg.plant.params, "deterministic_reference": det}))
+            plant = NarendraMIMO(dataclasses.replace(cfg.plant.params, deterministic_reference=det))
             for explore in (False, True):
                 n = 1 if det and not explore else trials  # the only deterministic condition
                 rng = np.random.default_rng(seed) if explore else None

@@ -8,7 +8,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from irl.core.config import ConfigError, RunConfig
+from irl.core.config import ConfigError, RunConfig, error_line
 from irl.deploy import PROFILE_DIR
 
 DEFAULT_PROFILE = "cartpole-irawc"
@@ -61,12 +61,7 @@ def config_from(data: dict[str, Any], overrides: dict[str, Any] | None = None) -
     try:
         return RunConfig.model_validate(data)
     except ValidationError as e:
-        err = e.errors()[0]
-        field = ".".join(str(x) for x in err["loc"]) or "(config)"
-        more = f" (and {e.error_count() - 1} more)" if e.error_count() > 1 else ""
-        raise ConfigError(
-            f"config field {field}: {err['msg']} (got {err.get('input')!r}){more}"
-        ) from None
+        raise ConfigError(error_line(e)) from None
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:

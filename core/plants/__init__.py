@@ -40,6 +40,14 @@ def plant_params(name: str, params: dict[str, Any] | None = None):
         raise ValueError(f"plant {name!r}: {e}") from None
 
 
+def build_plant(cfg: Any) -> Plant:
+    """The plant of run config ``cfg`` (an ``irl.core.config.RunConfig``; not imported here,
+    the config imports the plants) from its typed, validated params: no second validation."""
+    plant = PLANTS[cfg.plant.name][0](cfg.plant.params)
+    plant.reset()
+    return plant
+
+
 def make_plant(name: str, seed: int | None = None, **params) -> Plant:
     """Build a plant by its profile name; ``params`` go to its parameters dataclass."""
     p = plant_params(name, params)
@@ -58,6 +66,7 @@ __all__ = [
     "StepResult",
     "Weightlifting",
     "WeightliftingParams",
+    "build_plant",
     "make_plant",
     "plant_params",
 ]

@@ -1,6 +1,6 @@
 """Cart-Pole Swing-Up: Appendix B.1 dynamics, section 7.2 control, reward and trials.
 
-State ``[z, z_dot, omega, omega_dot]``; ``cos(omega) = 1`` is the pole upright (SPEC-NOTES 1).
+State ``[z, z_dot, omega, omega_dot]``; ``cos(omega) = 1`` is the pole upright (spec-deviations 1).
 """
 
 from __future__ import annotations
@@ -10,12 +10,16 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from pydantic import ConfigDict
 
 from irl.core.plants.base import Plant, StepResult
 
 
 @dataclass(frozen=True)
 class CartPoleParams:
+    # Validated as a config field (core/config.py): an unknown parameter is an error.
+    __pydantic_config__ = ConfigDict(extra="forbid")
+
     g: float = 9.81
     m_c: float = 1.0  # cart mass
     m_p: float = 0.1  # pole mass
@@ -37,7 +41,7 @@ class CartPoleParams:
 
 
 def derivatives(s: tuple[float, float, float, float], F: float, p: CartPoleParams, sgn_zd: int):
-    """Appendix B.1 equations of motion with the pole-friction sign corrected (SPEC-NOTES 1).
+    """Appendix B.1 equations of motion with the pole-friction sign corrected (spec-deviations 1).
 
     ``sgn_zd`` is sgn(z_dot), passed in so that each integration segment sees a smooth ODE.
     """

@@ -11,7 +11,7 @@ Time indexing (7.4.1, B.3). The observation at step ``t`` is the thesis's state
 and the reward compares ``z_{t+1}`` with the ``z^d_{t+1}`` the controller saw in ``x_t``; then
 the next reference value ``z^d_{t+2}`` is drawn for ``x_{t+1}``.
 
-Choices where the thesis is silent (SPEC-NOTES 10, documented in the code below):
+Choices where the thesis is silent (spec-deviations 10, documented in the code below):
 - the initial reference phases ``k_{0,j}`` are 0 by default (``k0``): 7.4.2 starts every trial
   "with all the state variables equal to zero", and ``k_0 = 0`` gives ``z^d_0 = 0 = z_0``;
   ``random_phase=True`` draws ``k_{0,j} ~ U(0, P_j)`` instead (``P = (50, 60)``, the periods);
@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from pydantic import ConfigDict
 
 from irl.core.plants.base import Plant, StepResult
 
@@ -64,6 +65,9 @@ REFERENCE_PERIODS = (50.0, 60.0)  # of z^d_1 (sin pi k/25 + sin pi k/5), z^d_2 (
 
 @dataclass(frozen=True)
 class MIMOParams:
+    # Validated as a config field (core/config.py): an unknown parameter is an error.
+    __pydantic_config__ = ConfigDict(extra="forbid")
+
     # B.3 table of parameters.
     alpha1: float = 0.9
     alpha2: float = 1.0
@@ -83,9 +87,9 @@ class MIMOParams:
     penalty: float = 0.1  # weight of max{|u_j| - 1, 0} in the reward (7.4.2)
     # xi_{t,j} ~ U(0, 2) (B.3); True: xi = 1, the verification reference of B.3 / 7.4.3.
     deterministic_reference: bool = False
-    k0: tuple[float, float] = (0.0, 0.0)  # initial phases k_{0,j} (SPEC-NOTES 10: our choice)
+    k0: tuple[float, float] = (0.0, 0.0)  # initial phases k_{0,j} (spec-deviations 10: our choice)
     random_phase: bool = False  # draw k_{0,j} ~ U(0, REFERENCE_PERIODS_j) at every reset instead
-    dt: float = 0.1  # control period, s of plant time (SPEC-NOTES 10: ours)
+    dt: float = 0.1  # control period, s of plant time (spec-deviations 10: ours)
     trial_steps: int = TRIAL_STEPS
 
     def __post_init__(self) -> None:
@@ -124,7 +128,7 @@ def dynamics(z: np.ndarray, a: np.ndarray, p: MIMOParams) -> np.ndarray:
     """One step of the B.3 motion equations: z_{t-1} and a_t -> z_t.
 
     ``z`` ``(..., 3)`` and ``a`` ``(..., 2)`` may be batches that broadcast (the model-based
-    reference controller of services/evaluate.py searches candidate controls so); one state and
+    reference controller of tools/evaluate.py searches candidate controls so); one state and
     one control, the plant's step, take a path on Python floats, 5 times faster.
     """
     z, a = np.asarray(z, dtype=float), np.asarray(a, dtype=float)

@@ -1,6 +1,6 @@
 """Robot Weightlifting: Appendix B.2 dynamics, section 7.3 hierarchical control, reward, trials.
 
-Two angle conventions meet here (SPEC-NOTES 4):
+Two angle conventions meet here (spec-deviations 4):
 
 * ``q`` -- B.2's *relative* joint angles, ``q_1`` from the horizontal, counter-clockwise
   (lowest position ``q = [-pi/2, 0, 0]``, highest ``[pi/2, 0, 0]``). The equations of motion and
@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from pydantic import ConfigDict
 
 from irl.core.plants.base import Plant, StepResult
 
@@ -42,19 +43,22 @@ HALF_PI = 0.5 * math.pi
 
 @dataclass(frozen=True)
 class WeightliftingParams:
+    # Validated as a config field (core/config.py): an unknown parameter is an error.
+    __pydantic_config__ = ConfigDict(extra="forbid")
+
     g: float = 9.81
     # m: joint mass of the last link's end and the load, drawn uniformly per trial (B.2, 7.3.2).
     loads: tuple[float, ...] = (1.5, 3.5)
     # Viscous joint friction, generalised force -mu * q_dot. B.2 prints no friction term: 0.
     friction: float = 0.0
     tau_max: float = 50.0  # torques clipped to [-tau_max, tau_max]^3 (7.3.1)
-    q_max_deg: float = 150.0  # acceptable iff every |q_i| <= 150 deg (SPEC-NOTES 5)
+    q_max_deg: float = 150.0  # acceptable iff every |q_i| <= 150 deg (spec-deviations 5)
     dt: float = 0.1  # control period Delta (7.3.1)
     # Low-level controller ticks per period; even, so delta_2 = Delta/2 is a tick (7.3.2).
     substeps: int = 100
     rk4_per_tick: int = 1  # RK4 steps per tick; tests/test_weightlifting.py bounds the error
-    mean_trial_s: float = 10.0  # trial length ~ Exp(mean 10 s) (SPEC-NOTES 11)
-    blend_divisor: float = 6.0  # w = 0.5 (1 - sin(pi y3 / 6)), SPEC-NOTES 7 (printed: 3)
+    mean_trial_s: float = 10.0  # trial length ~ Exp(mean 10 s) (spec-deviations 11)
+    blend_divisor: float = 6.0  # w = 0.5 (1 - sin(pi y3 / 6)), spec-deviations 7 (printed: 3)
     theta_bound: float = 100.0  # the box [-100, 100]^21 of r_{t+1,4} and G (7.3.2)
     # safe_action(): PD gains (alpha coordinates, times the identity) and the share of the torque
     # limit the gravity compensation may need for the arm to be held where it is.
@@ -72,7 +76,7 @@ class WeightliftingParams:
             raise ValueError(f"loads must be positive masses, got {self.loads!r}")
 
 
-# --- coordinates (SPEC-NOTES 4) ---------------------------------------------------------------
+# --- coordinates (spec-deviations 4) ----------------------------------------------------------
 
 
 def q_to_alpha(q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -247,7 +251,7 @@ def load_elevation(alpha) -> float:
 
 
 def blend_weight(alpha, divisor: float = 6.0) -> float:
-    """w(omega) = 0.5 (1 - sin(pi y_3 / divisor)); divisor 6 per SPEC-NOTES 7 (printed 3)."""
+    """w(omega) = 0.5 (1 - sin(pi y_3 / divisor)); divisor 6 per spec-deviations 7 (printed 3)."""
     return 0.5 * (1.0 - math.sin(math.pi * load_elevation(alpha) / divisor))
 
 
@@ -275,7 +279,7 @@ class Weightlifting(Plant):
 
     ``step(u)`` takes the 21 PD parameters ``u = [k_c, K_p, K_v]`` and runs the low-level
     law itself. ``info`` of every step carries the ILRAWC label of (6.19)/(6.20) with ``n = 2``,
-    ``delta_1 = 0``, ``delta_2 = Delta/2`` (SPEC-NOTES 9):
+    ``delta_1 = 0``, ``delta_2 = Delta/2`` (spec-deviations 9):
 
     * ``label`` (6,): unclipped tau*(tau_t) and tau*(tau_t + Delta/2), the law's output before
       clipping (linear in u, so its density is normal, core/labels.py);
@@ -395,7 +399,7 @@ class Weightlifting(Plant):
         return s, label, label_states, torques, hit
 
     def acceptable(self, s: tuple[float, ...]) -> bool:
-        """Every relative joint angle within [-150, 150] degrees (B.2, SPEC-NOTES 5)."""
+        """Every relative joint angle within [-150, 150] degrees (B.2, spec-deviations 5)."""
         return all(abs(s[i]) <= self._q_max for i in range(3))
 
     def reward(self, obs: np.ndarray, unacceptable: bool) -> tuple[float, bool, dict[str, float]]:
@@ -415,10 +419,10 @@ class Weightlifting(Plant):
                 x += math.sin(alpha[i])
                 y += math.cos(alpha[i])
                 r1 -= math.hypot(x, y - (i + 1.0))
-            # r_{t+1,2}: minus the angles between the links and the upward vertical (SPEC-NOTES
+            # r_{t+1,2}: minus the angles between the links and the upward vertical (spec-deviations
             # 6: the sum over the three links), taken geometrically in [0, pi].
             r2 = -sum(math.acos(max(-1.0, min(1.0, math.cos(a)))) for a in alpha)
-            # SPEC-NOTES 6: plus signs; 0 at the lowest position, 10 at the goal.
+            # spec-deviations 6: plus signs; 0 at the lowest position, 10 at the goal.
             r3 = 10.0 + 5.0 / 12.0 * r1 + 5.0 / (3.0 * math.pi) * r2
         r5 = 0.0
         if load_elevation(alpha) < 0.0:
