@@ -7,6 +7,8 @@ the density of an unlikely action underflows float32 long before its logarithm d
 ``max_len = n`` bounds D to the n most recent fives (SIRAWC, Table 6.1 step 3: "remove from the
 database all events up to the step t - n"): the arrays grow to n slots and then form a ring, the
 newest five overwriting the oldest in place, so they stay contiguous and nothing is shifted.
+``state_dict`` is the held fives and that ring's place (``_n``, ``_oldest``, capacity), for a
+checkpoint.
 """
 
 from __future__ import annotations
@@ -89,6 +91,39 @@ class TransitionDatabase:
         """All stored transitions (views, no copy), in slot order: oldest first until a bounded
         database wraps, then rotated by the ring."""
         return Batch(*(getattr(self, "_" + f)[: self._n] for f in self._FIELDS))
+
+    def state_dict(self) -> dict:
+        """The fives held (slots 0.._n-1, as stored) and the ring's place: arrays and ints."""
+        out: dict = {f: getattr(self, "_" + f)[: self._n].copy() for f in self._FIELDS}
+        out.update(n=self._n, oldest=self._oldest, capacity=self.capacity, max_len=self.max_len)
+        return out
+
+    def load_state_dict(self, state: dict) -> None:
+        """Take the fives and ring of ``state_dict``. This database's bound (the run's n2) may
+        differ only while the saved one had not wrapped and still fits: a wrapped ring keeps
+        the slots, and so the order, of its own bound."""
+        ring = ("n", "oldest", "capacity", "max_len")
+        if set(state) != {*self._FIELDS, *ring}:
+            raise ValueError(f"state db: keys {sorted(state)} are not a database's")
+        n, oldest, capacity, max_len = (state[k] for k in ring)
+        if not all(type(v) is int for v in (n, oldest, capacity)) or \
+                not (0 <= n <= capacity and 0 <= oldest < max(capacity, 1)):
+            raise ValueError("state db: not a database's ring (n, oldest, capacity)")
+        if (oldest and max_len != self.max_len) or (self.max_len is not None and n > self.max_len):
+            raise ValueError(f"state db: {n} fives kept at most {max_len} cannot continue in a "
+                             f"database kept at most {self.max_len} (n2)")
+        rows = {"x": (self.state_dim,), "u": (self.action_dim,), "x_next": (self.state_dim,)}
+        for f in self._FIELDS:
+            v, dtype = state[f], getattr(self, "_" + f).dtype
+            if not isinstance(v, np.ndarray) or v.dtype != dtype or \
+                    v.shape != (n, *rows.get(f, ())):
+                raise ValueError(f"state db.{f}: not {n} rows of {dtype} {rows.get(f, ())} "
+                                 f"(another plant or algorithm?)")
+        self._n = 0
+        self._alloc(capacity if self.max_len is None else min(capacity, self.max_len))
+        for f in self._FIELDS:
+            getattr(self, "_" + f)[:n] = state[f]
+        self._n, self._oldest = n, oldest
 
     @property
     def bytes_per_transition(self) -> int:

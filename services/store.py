@@ -5,10 +5,22 @@ Layout, ``<recordings_dir>/<run_id>.learner/``:
 * ``transitions.jsonl`` — every TransitionMsg the learner took into its database, the JSON as
   received, one per line, in the order learned; appended and flushed *before* the transition is
   learned. A line cut by a crash is dropped (the transition is in the run's MCAP).
-* ``checkpoint.pt`` — ``torch.save`` of the whole algorithm object (actor, critic, database,
-  random generator, reshuffler, intensity carry, counters) with the number of store lines it
-  covers, the version base of a resumed run and the learner's publisher sequence numbers;
-  written to a temporary file and renamed, so it is always whole.
+* ``checkpoint.npz`` — the algorithm's state as data (``Algorithm.state_dict``, core/state.py:
+  every network's flat weights, the database and its ring, the random generator's state, the
+  reshuffler's permutation and position, the intensity carry, traces, counters): its arrays as
+  ``.npy`` members, and a JSON header (member ``__header__``, a string) with the format version,
+  the algorithm's name, the run's full config, the numpy/torch/irl versions, the store lines the
+  checkpoint covers, the version base of a resumed run, the learner's publisher sequence
+  numbers, the state's JSON values and a SHA-256 of all of it. Written to a temporary file and
+  renamed, so it is always whole.
+
+Loading (``load_checkpoint``) builds a fresh algorithm from the run's config and pours the state
+into it. Nothing is unpickled (``allow_pickle=False``; a record type in the state comes from a
+fixed list): a file that is not such an archive, is cut short, fails its hash (damaged, or
+altered without recomputing it: the hash is a check, not a signature), has another format
+version, is another algorithm's or does not fit the config (a network of another size) raises
+``CheckpointError``, one line naming the file. A ``checkpoint.pt`` of an older irl (a pickle) is
+never read: the store's transitions are learned again instead.
 
 The store's existence is what tells a (re)started learner that it is a restart: the launcher
 removes it (``reset``) when it starts a fresh run.
@@ -16,14 +28,24 @@ removes it (``reset``) when it starts a fresh run.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import shutil
+import zipfile
+from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 from pydantic import ValidationError
 
 from irl.core.config import RunConfig
 from irl.messages import TransitionMsg
+
+if TYPE_CHECKING:
+    from irl.core.algorithms import Algorithm
 
 
 class CheckpointError(ValueError):
@@ -31,7 +53,20 @@ class CheckpointError(ValueError):
 
 
 TRANSITIONS = "transitions.jsonl"
-CHECKPOINT = "checkpoint.pt"
+CHECKPOINT = "checkpoint.npz"
+FORMAT, FORMAT_VERSION = "irl-checkpoint", 1
+HEADER = "__header__"  # the npz member holding the JSON header
+
+
+@dataclass
+class Checkpoint:
+    """A loaded checkpoint: the algorithm (built for the loading run's config) and where the
+    learner was."""
+
+    algo: Algorithm
+    version_base: int  # transitions of the resumed recording (0 for a fresh run)
+    lines: int  # store lines the checkpoint covers
+    seqs: dict[str, int]  # the learner's publisher sequence numbers
 
 
 def store_dir(cfg: RunConfig) -> Path:
@@ -81,17 +116,121 @@ def read_transitions(path: Path) -> list[TransitionMsg]:
     return out
 
 
-def load_checkpoint(d: Path) -> dict | None:
-    p = d / CHECKPOINT
-    if not p.exists():
-        return None
+def write_checkpoint(path: Path, algo: Algorithm, *, lines: int, version_base: int,
+                     seqs: dict[str, int]) -> None:
+    """``algo.state_dict()`` and the header into ``path`` (a temporary file, then renamed)."""
     import torch
 
-    return torch.load(p, weights_only=False)
+    state = algo.state_dict()
+    arrays = {k: v for k, v in state.items() if isinstance(v, np.ndarray)}
+    header = {
+        "format": FORMAT, "version": FORMAT_VERSION, "algorithm": algo.name,
+        "config": algo.cfg.model_dump(mode="json"),
+        "packages": {"numpy": np.__version__, "torch": torch.__version__, "irl": _irl_version()},
+        "lines": int(lines), "version_base": int(version_base),
+        "seqs": {str(k): int(v) for k, v in seqs.items()},
+        "state": {k: v for k, v in state.items() if k not in arrays},
+    }
+    header["sha256"] = _digest(header, arrays)
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as z:  # what np.savez writes
+        for k, v in {HEADER: np.array(json.dumps(header)), **arrays}.items():
+            with z.open(k + ".npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, v, allow_pickle=False)
+    os.replace(tmp, path)
+
+
+def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The header and arrays of an intact checkpoint of this format; else CheckpointError."""
+
+    def bad(reason: str) -> CheckpointError:
+        return CheckpointError(f"checkpoint {path}: {reason}")
+
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(4)
+    except OSError as e:
+        raise bad(f"unreadable ({_line(e)})") from None
+    if magic != b"PK\x03\x04":
+        raise bad("not an npz archive (not read: a checkpoint is never unpickled)")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        if HEADER not in arrays:
+            raise bad("no header")
+        header = json.loads(str(arrays.pop(HEADER)))
+    except CheckpointError:
+        raise
+    except Exception as e:  # a cut or altered archive, an object array, a header not JSON
+        raise bad(f"unreadable ({type(e).__name__}: {_line(e)})") from None
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
+        raise bad("not an irl checkpoint")
+    if header.get("version") != FORMAT_VERSION:
+        raise bad(f"format version {header.get('version')!r}; this irl reads {FORMAT_VERSION}")
+    if header.get("sha256") != _digest(header, arrays):
+        raise bad("SHA-256 mismatch: damaged or altered")
+    kinds = {"algorithm": str, "lines": int, "version_base": int, "seqs": dict, "state": dict}
+    if any(not isinstance(header.get(k), t) for k, t in kinds.items()) or \
+            not all(isinstance(a, np.ndarray) for a in arrays.values()) or \
+            set(header["state"]) & set(arrays):
+        raise bad("malformed header")
+    return header, arrays
+
+
+def restore_checkpoint(path: Path, header: dict[str, Any], arrays: dict[str, np.ndarray],
+                       cfg: RunConfig) -> Checkpoint:
+    """A fresh algorithm for ``cfg`` with the checkpoint's state; CheckpointError if the
+    checkpoint is another algorithm's or does not fit cfg."""
+    from irl.core.algorithms import make_algorithm
+    from irl.core.plants import build_plant
+
+    if header["algorithm"] != cfg.algorithm.name:
+        raise CheckpointError(f"checkpoint {path}: saved by {header['algorithm']}, not by this "
+                              f"run's algorithm {cfg.algorithm.name}")
+    algo = make_algorithm(cfg, build_plant(cfg), 0)  # the seed is irrelevant: state overwritten
+    try:
+        algo.load_state_dict({**header["state"], **arrays})
+    except (ValueError, TypeError, KeyError) as e:
+        raise CheckpointError(f"checkpoint {path}: does not fit this run's config: "
+                              f"{_line(e)}") from None
+    return Checkpoint(algo, header["version_base"], header["lines"],
+                      {str(k): int(v) for k, v in header["seqs"].items()})
+
+
+def load_checkpoint(directory: Path, cfg: RunConfig) -> Checkpoint | None:
+    """The checkpoint in a learner store ``directory``, for a run of ``cfg``; None if there is
+    none, CheckpointError if it cannot be restored."""
+    p = Path(directory) / CHECKPOINT
+    if not p.exists():
+        return None
+    return restore_checkpoint(p, *read_checkpoint(p), cfg)
+
+
+def _digest(header: dict[str, Any], arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 of the header (but its hash) and of every array's name, dtype, shape and bytes."""
+    h = hashlib.sha256(json.dumps({k: v for k, v in header.items() if k != "sha256"},
+                                  sort_keys=True).encode())
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(json.dumps([k, a.dtype.str, list(a.shape)]).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _irl_version() -> str:
+    try:
+        return metadata.version("intensive-rl")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
 
 
 class LearnerStore:
     def __init__(self, cfg: RunConfig) -> None:
+        self.cfg = cfg
         self.dir = store_dir(cfg)
         self.restarted = self.dir.exists()
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -116,16 +255,13 @@ class LearnerStore:
         self._f.flush()  # in the OS's hands: survives the process's death
         self.lines += 1
 
-    def checkpoint(self, algo, version_base: int, seqs: dict[str, int]) -> None:
-        import torch
+    def checkpoint(self, algo: Algorithm, version_base: int, seqs: dict[str, int]) -> None:
+        write_checkpoint(self.dir / CHECKPOINT, algo, lines=self.lines,
+                         version_base=version_base, seqs=seqs)
 
-        tmp = self.dir / (CHECKPOINT + ".tmp")
-        torch.save({"algo": algo, "lines": self.lines, "version_base": version_base,
-                    "seqs": dict(seqs)}, tmp)
-        os.replace(tmp, self.dir / CHECKPOINT)
-
-    def load_checkpoint(self) -> dict | None:
-        return load_checkpoint(self.dir)
+    def load_checkpoint(self, cfg: RunConfig | None = None) -> Checkpoint | None:
+        """The store's checkpoint, for a run of ``cfg`` (the store's own run by default)."""
+        return load_checkpoint(self.dir, cfg or self.cfg)
 
     def close(self) -> None:
         self._f.close()

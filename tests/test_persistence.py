@@ -245,24 +245,22 @@ def test_resume_without_a_checkpoint_learns_the_recording_again(lockstep_recordi
 @pytest.mark.parametrize("name", ["rawc", "rawc_lambda", "sirawc", "irawc", "irawc_lambda",
                                   "sirawc_lambda", "adhdp", "olmhdp"])
 def test_a_checkpoint_continues_every_algorithm_exactly(name, tmp_path):
-    """What the learner checkpoints (torch.save of the algorithm) continues bit for bit."""
-    import io
+    """What the learner checkpoints (the algorithm's state_dict, an npz) continues bit for bit
+    (every algorithm, mid-step too: tests/test_checkpoints.py)."""
+    from irl.services.store import CHECKPOINT, load_checkpoint, write_checkpoint
 
-    import torch
-
-    cfg = config_from({}, {"algorithm.name": name, "algorithm.n2": 30, "seed": 2})
+    bound = {"algorithm.n2": 30} if name.startswith("sirawc") else {}
+    cfg = config_from({}, {"algorithm.name": name, **bound, "seed": 2})
     trs = run_lockstep(cfg, keep_transitions=True, max_steps=60).transitions
     from irl.core.algorithms import make_algorithm
-    from irl.core.runner import build_plant
+    from irl.core.plants import build_plant
     from irl.core.seeding import derive_seeds
 
     a = make_algorithm(cfg, build_plant(cfg), derive_seeds(2)["learner"])
     for t in trs[:40]:
         a.update(a.observe(t))
-    buf = io.BytesIO()
-    torch.save(a, buf)
-    buf.seek(0)
-    b = torch.load(buf, weights_only=False)
+    write_checkpoint(tmp_path / CHECKPOINT, a, lines=40, version_base=0, seqs={})
+    b = load_checkpoint(tmp_path, cfg).algo
     for t in trs[40:]:
         a.update(a.observe(t))
         b.update(b.observe(t))

@@ -18,10 +18,9 @@ def learn(path: str | Path, extra_updates: int = 0) -> dict:
         if n == 0:
             break
         done += n
-    db = getattr(algo, "db", None)
     return {
         "recording": str(path), "run_id": cfg.run_id, "algorithm": algo.name,
-        "transitions": algo.n_observed, "db_size": len(db) if db is not None else 0,
+        "transitions": algo.n_observed, "db_size": algo.db_size,
         "extra_updates": done, "total_updates": algo.total_updates,
         "equals_last_published": bool(last is not None and done == 0
                                       and last.weights == algo.actor.get_flat().tolist()),
