@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from irl.core.algorithms.irawc import IRAWC, Reshuffler, bound_G, rho_and_grad_coef
+from irl.core.algorithms.estimators import bound_G, rho_and_grad_coef
+from irl.core.algorithms.irawc import IRAWC, Reshuffler
 from irl.core.approximators import ArctanMLP
-from irl.core.config import AlgorithmConfig, RunConfig
+from irl.core.config import RunConfig, algorithm_config
 from irl.core.database import TransitionDatabase
 from irl.core.distributions import NormalDistribution
 from irl.core.plants import CartPoleSwingUp
@@ -52,7 +53,7 @@ def test_normal_rejects_bad_covariance():
 def test_mlp_init_as_section_7_1():
     net = ArctanMLP(5, 2000, 3, np.random.default_rng(0))
     w = torch.cat([net.W1.flatten(), net.b1])
-    assert abs(float(w.var()) - 1 / 5) < 0.01  # N(0, 1/d), SPEC-NOTES 13
+    assert abs(float(w.var()) - 1 / 5) < 0.01  # N(0, 1/d), spec-deviations 13
     assert float(net.W2.abs().sum()) == 0 and float(net.b2.abs().sum()) == 0
 
 
@@ -125,7 +126,7 @@ def test_G_keeps_theta_in_its_box_under_adversarial_gradients():
 
 
 def test_intensity_schedule_is_min_n1_D_n_inf_with_carry():
-    cfg = RunConfig(algorithm=AlgorithmConfig(n1=0.25, n_inf=1000))
+    cfg = RunConfig(algorithm=algorithm_config(n1=0.25, n_inf=1000))
     algo = IRAWC(cfg, CartPoleSwingUp(), seed=0)
     from irl.core.algorithms import Transition
 

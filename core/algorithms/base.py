@@ -1,16 +1,22 @@
-"""What every learner shares: actor theta(x; w_theta), critic V(x; w_V), phi, counters.
+"""What every learner shares: actor theta(x; w_theta), critic V(x; w_V) (AD-HDP: Q(x, u; w_Q)),
+phi, counters.
 
 The learner service drives any algorithm the same way::
 
     owed = algo.observe(transition)   # exploration-loop step 3: one new five
     while owed: owed -= algo.update(min(owed, chunk))   # internal loop, interruptible
-    publish(algo.actor.get_flat())
+    publish(algo.weights())
+
+A checkpoint is ``algo.state_dict()`` (core/state.py): each class lists the attributes its
+learning changes in ``_state``, and ``load_state_dict`` pours them into an algorithm freshly
+built from the run's config, which then continues bit for bit.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,8 +24,13 @@ from irl.core.approximators import ArctanMLP
 from irl.core.config import RunConfig
 from irl.core.plants import Plant
 from irl.core.policy import make_actor, make_policy_distribution
+from irl.core.state import Stateful, record
+
+if TYPE_CHECKING:
+    from irl.core.database import TransitionDatabase
 
 
+@record
 @dataclass(frozen=True)
 class Transition:
     """<x_t, u_t, r_{t+1}, x_{t+1}, ln phi_t>, terminal = x_{t+1} not acceptable."""
@@ -33,6 +44,7 @@ class Transition:
     trial: int
 
 
+@record
 @dataclass
 class StepStats:
     updates: int = 0
@@ -48,19 +60,29 @@ class StepStats:
         self.clipped += clipped
 
 
-class Algorithm(ABC):
+class Algorithm(Stateful, ABC):
     name: str
     labelled = False  # the ILRAWC family stores labels [L, H] in place of u (labelled.py)
+    db: TransitionDatabase | None = None  # D, for the algorithms that keep one (irawc.py)
+    _state = ("rng", "actor", "critic", "n_observed", "total_updates", "step_stats")
 
     def __init__(self, cfg: RunConfig, plant: Plant, seed: int) -> None:
         self.cfg, self.a, self.plant = cfg, cfg.algorithm, plant
         self.rng = np.random.default_rng(seed)
+        # Step 0 of every table: the initial weights, the actor's then the critic's, drawn in
+        # this order from the algorithm's own Generator.
         self.actor: ArctanMLP = make_actor(cfg, plant, self.rng)
-        self.critic = ArctanMLP(plant.feature_dim, self.a.hidden_critic, 1, self.rng)
+        self.critic: ArctanMLP = self.make_critic()
         self.dist = make_policy_distribution(cfg, plant)
         self.n_observed = 0  # transitions seen: the version of the published weights
         self.total_updates = 0
         self.step_stats = StepStats()
+
+    def make_critic(self) -> ArctanMLP:
+        """The critic V(x; w_V), M^V = ``hidden_critic`` hidden neurons, its initial weights
+        drawn from ``self.rng`` right after the actor's. AD-HDP learns Q(x, u) instead and
+        overrides this (adhdp.py); OLM-HDP uses this V (Table 7.6 steps 4, 5)."""
+        return ArctanMLP(self.plant.feature_dim, self.a.hidden_critic, 1, self.rng)
 
     @abstractmethod
     def observe(self, tr: Transition) -> int:
@@ -73,10 +95,26 @@ class Algorithm(ABC):
     def begin_step(self) -> None:
         self.step_stats = StepStats()
 
+    @property
+    def db_size(self) -> int:
+        """#D, the transitions held (0 without a database)."""
+        return 0 if self.db is None else len(self.db)
+
+    def weights(self) -> np.ndarray:
+        """The actor's flat weights w_theta, as the learner publishes them."""
+        return self.actor.get_flat()
+
+    @property
+    def stats(self) -> StepStats:
+        """The statistics of the current control step."""
+        return self.step_stats
+
 
 class OneStepAlgorithm(Algorithm):
     """Short-term memory (RAWC and the Adaptive Critic Designs): one update per control step,
     on that step's transition alone."""
+
+    _state = ("_last",)
 
     def __init__(self, cfg: RunConfig, plant: Plant, seed: int) -> None:
         super().__init__(cfg, plant, seed)

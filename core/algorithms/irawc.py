@@ -1,4 +1,4 @@
-"""IRAWC as implemented in Table 7.2, with the readings of SPEC-NOTES items 2 and 3.
+"""IRAWC as implemented in Table 7.2, with the readings of spec-deviations 2 and 3.
 
 Exploration loop (step 3): every five goes into the database D. Internal loop (step 4):
 ``min(n1 #D, n_inf)`` sample updates per control step on indexes t_i drawn by reshuffling
@@ -6,48 +6,75 @@ Exploration loop (step 3): every five goes into the database D. Internal loop (s
 
   (a) d_i = r + gamma V(x') - V(x)        (d_i = r - V(x) if x' is not acceptable)
   (b) w_V     += beta^V d_i rho(phi(u; theta(x)), phi_t) dV(x)/dw_V
-  (c) g_i      = G(d_i d rho / d theta, theta(x))    # G on the whole direction (SPEC-NOTES 3)
+  (c) g_i      = G(d_i d rho / d theta, theta(x))    # G on the whole direction (spec-deviations 3)
       w_theta += beta^theta dtheta(x)/dw_theta g_i
 
 with rho(d, d0) = min(d / d0, b) (7.1.2) and G of (7.1). ``minibatch`` samples are evaluated at
 the same weights and their steps summed: the number of sample gradients per control step and
 the step per sample are those of the table; ``minibatch = 1`` is the per-sample loop.
-IRAWC(lambda) (irawc_lambda.py) changes step 4(a) only, through ``_samples`` and ``_td``.
+Steps 0-2 (initial weights, u_t ~ phi(. ; theta(x_t)), the plant's step) are the base class's
+and the explorer's. d_i, rho and G are core/algorithms/estimators.py's.
+
+The drawn events travel as a ``Samples`` (X, u, ln phi_t, and what step 4(a) reads), built once
+per internal-loop call by ``_samples`` and sliced into minibatches. IRAWC(lambda)
+(irawc_lambda.py) changes step 4(a) only, through ``_samples`` (its ``LambdaSamples``) and
+``_td``.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, fields
+from functools import cache
+from typing import Self
 
 import numpy as np
 import torch
 
 from irl.core.algorithms.base import Algorithm, Transition
+from irl.core.algorithms.estimators import bound_G, one_step_td, rho_and_grad_coef
 from irl.core.approximators import DTYPE
 from irl.core.database import TransitionDatabase
+from irl.core.state import Stateful
 
 
-def rho_and_grad_coef(
-    logp_now: torch.Tensor, logp_old: torch.Tensor, b: float
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """rho = min(phi/phi_t, b) and the factor c with d rho/d theta = c * d ln phi/d theta.
-
-    Where the ratio is clipped at b, rho is flat in theta and c = 0 (SPEC-NOTES 3).
-    """
-    ratio = torch.exp(logp_now - logp_old)
-    rho = torch.clamp(ratio, max=b)
-    coef = torch.where(ratio < b, ratio, torch.zeros_like(ratio))
-    return rho, coef
+@cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    """A Samples class's fields in order, found once (``fields`` is slow for the hot path)."""
+    return tuple(f.name for f in fields(cls))
 
 
-def bound_G(g: torch.Tensor, theta: torch.Tensor, low: float, high: float, c: float):
-    """G of (7.1): inside the box g passes; outside, the step must point back by at least c."""
-    g = torch.where(theta < low, torch.clamp(g, min=c), g)
-    return torch.where(theta > high, torch.clamp(g, max=-c), g)
+@dataclass(frozen=True, slots=True)
+class Samples:
+    """The events t_i drawn for one internal-loop call, as tensors along the first axis: what
+    steps 4(b) and 4(c) read. A subclass adds what its step 4(a) reads. ``samples[s:s + B]`` is
+    a minibatch (every field sliced alike)."""
+
+    X: torch.Tensor  # (n, f) features f(x_{t_i}), the input of theta and V
+    u: torch.Tensor  # (n, m) u_{t_i} (the labelled family: [L_{t_i}, H_{t_i}])
+    logp_old: torch.Tensor  # (n,) ln phi_{t_i}, the density u was drawn with
+
+    def __len__(self) -> int:
+        return len(self.X)
+
+    def __getitem__(self, sl: slice) -> Self:
+        cls = type(self)
+        return cls(*[getattr(self, k)[sl] for k in _field_names(cls)])
 
 
-class Reshuffler:
+@dataclass(frozen=True, slots=True)
+class OneStepSamples(Samples):
+    """IRAWC's: Samples and what the one-step d_i of Table 7.2 step 4(a) reads."""
+
+    Xn: torch.Tensor  # (n, f) features f(x_{t_i + 1})
+    r: torch.Tensor  # (n,) r_{t_i + 1}
+    boot: torch.Tensor  # (n,) gamma, or 0 where x_{t_i + 1} was not acceptable
+
+
+class Reshuffler(Stateful):
     """The index sequence {t_i}: a concatenation of random permutations of D (7.1.2)."""
+
+    _state = ("_perm", "_pos")  # the Generator is the algorithm's, checkpointed there
 
     def __init__(self, rng: np.random.Generator) -> None:
         self.rng = rng
@@ -68,6 +95,7 @@ class Reshuffler:
 
 class IRAWC(Algorithm):
     name = "irawc"
+    _state = ("db", "shuffle", "_carry")  # checkpointed besides the base's (core/state.py)
 
     def __init__(self, cfg, plant, seed: int) -> None:
         super().__init__(cfg, plant, seed)
@@ -89,7 +117,8 @@ class IRAWC(Algorithm):
         return None
 
     def intensity(self, size: int) -> float:
-        """Sample updates per control step, Table 7.2 step 4: min(n1 #D, n_inf)."""
+        """Sample updates per control step, Table 7.2 step 4: min(n1 #D, n_inf) (with the
+        fractional part carried to the next step, ``observe``)."""
         return min(self.a.n1 * size, float(self.a.n_inf))
 
     def _store(self, tr: Transition) -> int:
@@ -97,7 +126,7 @@ class IRAWC(Algorithm):
         return self.db.append(tr.x, tr.u, tr.r, tr.x_next, tr.logphi, tr.terminal, tr.trial)
 
     def observe(self, tr: Transition) -> int:
-        self._store(tr)
+        self._store(tr)  # step 3
         self.n_observed += 1
         self.begin_step()
         owed = self._carry + self.intensity(len(self.db))
@@ -108,11 +137,11 @@ class IRAWC(Algorithm):
     def update(self, n: int) -> int:
         if n <= 0:
             return 0
-        X, u, logp_old, *rest = self._samples(self.shuffle.take(n, len(self.db)))
+        # Step 4: n of the owed sample updates, on indexes t_i drawn by reshuffling (7.1.2).
+        samples = self._samples(self.shuffle.take(n, len(self.db)))
         B = self.a.minibatch
         for s in range(0, n, B):
-            sl = slice(s, s + B)
-            d, rho, coef = self._minibatch(X[sl], u[sl], logp_old[sl], *(t[sl] for t in rest))
+            d, rho, coef = self._minibatch(samples[s : s + B])
         # Statistics from the last minibatch only: a per-minibatch reduction costs ~10 %.
         k = len(d)
         self.step_stats.add(n, float(d.abs().sum()) * n / k, float(rho.sum()) * n / k,
@@ -120,9 +149,9 @@ class IRAWC(Algorithm):
         self.total_updates += n
         return n
 
-    def _samples(self, idx: np.ndarray) -> tuple[torch.Tensor, ...]:
-        """The drawn events t_i as tensors, all at once: X, u, ln phi_t, then what ``_td`` takes
-        (sliced along the first axis into minibatches)."""
+    def _samples(self, idx: np.ndarray) -> OneStepSamples:
+        """The drawn events t_i as tensors, all at once (sliced into minibatches by
+        ``update``)."""
         batch = self.db.gather(idx)
         X = torch.as_tensor(self.plant.features(batch.x.astype(np.float64)), dtype=DTYPE)
         Xn = torch.as_tensor(self.plant.features(batch.x_next.astype(np.float64)), dtype=DTYPE)
@@ -130,21 +159,24 @@ class IRAWC(Algorithm):
         r = torch.as_tensor(batch.r.astype(np.float64))
         logp_old = torch.as_tensor(batch.logphi.astype(np.float64))
         boot = torch.as_tensor((~batch.terminal).astype(np.float64)) * self.a.gamma
-        return X, u, logp_old, Xn, r, boot
+        return OneStepSamples(X, u, logp_old, Xn, r, boot)
 
-    def _td(self, V: torch.Tensor, rho: torch.Tensor, Xn, r, boot) -> torch.Tensor:
+    def _td(self, V: torch.Tensor, rho: torch.Tensor, mb: OneStepSamples) -> torch.Tensor:
         """Step 4(a) from V(x_{t_i}): d_i = r + gamma V(x') - V(x) (rho_i is not needed here)."""
-        return r + boot * self.critic(Xn)[:, 0] - V
+        return one_step_td(mb.r, mb.boot, self.critic(mb.Xn)[:, 0], V)
 
-    def _minibatch(self, X, u, logp_old, *rest) -> tuple[torch.Tensor, ...]:
-        a = self.a
-        V, vcache = self.critic.forward(X)
-        theta, tcache = self.actor.forward(X)
-        rho, coef = rho_and_grad_coef(self.dist.log_prob(u, theta), logp_old, a.rho_b)
-        d = self._td(V[:, 0], rho, *rest)  # step 4(a)
+    def _minibatch(self, mb: Samples) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Steps 4(a)-(c) for the minibatch mb, all at the same weights; returns d_i, rho_i and
+        the gradient factor c_i (0 where rho is clipped at b)."""
+        a, u = self.a, mb.u
+        V, vcache = self.critic.forward(mb.X)
+        theta, tcache = self.actor.forward(mb.X)
+        # rho_i = min(phi(u_i; theta(x_i)) / phi_i, b) (3.12), d rho/d theta = c_i d ln phi/d theta
+        rho, coef = rho_and_grad_coef(self.dist.log_prob(u, theta), mb.logp_old, a.rho_b)
+        d = self._td(V[:, 0], rho, mb)  # step 4(a)
         # step 4(b): critic along d_i rho_i dV/dw_V
         self.critic.params.add_(self.critic.vjp(vcache, (d * rho)[:, None]), alpha=a.beta_critic)
-        # step 4(c): G applied to d_i d rho/d theta (SPEC-NOTES 3), back-propagated
+        # step 4(c): G (7.1) applied to d_i d rho/d theta (spec-deviations 3), back-propagated
         g = bound_G(
             (d * coef)[:, None] * self.dist.grad_log_prob(u, theta),
             theta, a.theta_low, a.theta_high, a.g_c,

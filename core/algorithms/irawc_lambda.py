@@ -1,6 +1,6 @@
 """IRAWC(lambda) in its sequential form (sections 6.1, 6.2; implementation 7.1.3).
 
-Everything is IRAWC's (irawc.py, Table 7.2 with SPEC-NOTES 2 and 3) except step 4(a), which
+Everything is IRAWC's (irawc.py, Table 7.2 with spec-deviations 2 and 3) except step 4(a), which
 becomes (7.1.3)
 
   d_i = q-hat*_{t_i} - V(x_{t_i}; w_V),
@@ -53,6 +53,13 @@ and gathered for a whole internal-loop call at once, drawn from the algorithm's 
 1 + lambda_max / (1 - lambda_max) = 1 / (1 - lambda_max) (6.2; its earlier "1 + 1/lambda_max" is a
 slip). Table 7.4 / 7.1: lambda_max = 0.5, Upsilon_max = 5. With lambda_max = 0 nothing is drawn
 and this is IRAWC bit for bit.
+
+The code. Per internal-loop call, ``_samples`` finds the chains (``Chains``, in a
+``LambdaSamples``); per minibatch, ``_chain`` evaluates V and rho (6.8) on every level at the
+minibatch's weights and ``chain_td`` (with ``lambda_sequence`` for (6.15)) computes the sum above
+for all draws at once. Their literal, per-sample forms, (6.14) as a recursion with (6.10) and
+(6.15) one K at a time, are ``q_hat_literal`` and ``lambdas_literal`` below: the reference that
+tests/test_irawc_lambda.py checks the vectorised forms against.
 """
 
 from __future__ import annotations
@@ -63,14 +70,16 @@ import numpy as np
 import torch
 
 from irl.core.algorithms.base import Transition
-from irl.core.algorithms.irawc import IRAWC, rho_and_grad_coef
+from irl.core.algorithms.estimators import one_step_td, rho_and_grad_coef
+from irl.core.algorithms.irawc import IRAWC, Samples
 from irl.core.approximators import DTYPE
 
 
 def lambda_sequence(rho: np.ndarray, gamma: float, lam_max: float, ups_max: float) -> np.ndarray:
     """lambda_{i+k}, k = 0..K-1, of (6.15) for rows rho = (rho_i, rho_{i+1}, ..., rho_{i+K}).
 
-    The closed form of the pattern <lambda_max, ..., lambda_max, lambda_{i+K}, 0, ...> (6.2).
+    The closed form of the pattern <lambda_max, ..., lambda_max, lambda_{i+K}, 0, ...> (6.2);
+    ``lambdas_literal`` is (6.15) one K at a time.
     """
     step = gamma * rho[:, 1:]  # gamma rho_{i+k+1}
     factors = np.concatenate((np.ones_like(rho[:, :1]), lam_max * step[:, :-1]), 1)
@@ -80,6 +89,72 @@ def lambda_sequence(rho: np.ndarray, gamma: float, lam_max: float, ups_max: floa
     full = b + a * lam_max <= ups_max  # Upsilon_i^k with lambda_{i+k} = lambda_max fits
     part = (ups_max - b) / np.where(a > 0, a, 1.0)  # a > 0 wherever it is used
     return np.where(full, lam_max, np.where(b <= ups_max, np.clip(part, 0.0, lam_max), 0.0))
+
+
+def lambdas_literal(rho: np.ndarray, gamma: float, lam_max: float, ups_max: float) -> np.ndarray:
+    """(6.15) one K at a time, for one row rho = (rho_i, ..., rho_{i+K}): the reference form of
+    ``lambda_sequence``. a^K = c^K gamma rho_{i+K+1}, lambda_{i+K} = min{lambda_max,
+    (Upsilon_max - b^K) / a^K} (at least 0), c^{K+1} = a^K lambda_{i+K}, b^{K+1} = b^K + c^{K+1}.
+    a^K = 0 follows a lambda of 0 here (rho > 0): b^K is at Upsilon_max, lambda stays 0."""
+    lam, c = [], rho[0]  # c^0 = rho_i
+    b = c  # b^0
+    for K in range(len(rho) - 1):
+        a = c * gamma * rho[K + 1]
+        lam.append(max(0.0, min(lam_max, (ups_max - b) / a)) if a > 0 else 0.0)
+        c = a * lam[-1]
+        b += c
+    return np.array(lam)
+
+
+def q_hat_literal(V0: float, Vn: np.ndarray, rho: np.ndarray, r: np.ndarray,
+                  terminal: np.ndarray, xi: np.ndarray, gamma: float, lam_max: float,
+                  ups_max: float) -> tuple[float, int]:
+    """One draw of d_i = q-hat*_i - V(x_i) by the recursion (6.14) with (6.10) and the lambdas
+    of (6.15), and the number of levels it took: the per-sample reference form of ``chain_td``.
+
+    Level k is the event j_k of the module docstring (j_0 = i): r[k] = r_{j_k + 1},
+    terminal[k] = x_{j_k + 1} is terminal, Vn[k] = V(x_{j_k + 1}), rho[k] = rho_{j_k} (6.8),
+    V0 = V(x_i). xi[k] = xi_k / lambda_max (``Chains.xi``) for the levels k < len(xi) that have a
+    successor the draw may visit; level len(xi) has none ("x_{i+2} unknown", or the level G at
+    which xi_k >= lambda_max). A terminal event has no successor.
+    """
+    depth = len(xi)
+    lam = lambdas_literal(rho[: depth + 1], gamma, lam_max, ups_max)  # lambda_{i+k}, k < depth
+    levels = 0
+
+    def q_hat(k: int) -> float:  # (6.14) at level k
+        nonlocal levels
+        levels = k + 1
+        if terminal[k]:
+            return r[k]
+        if k == depth or lam_max * xi[k] >= lam[k]:  # x_{j_k + 2} unknown, or xi_k >= lambda_{i+k}
+            return r[k] + gamma * Vn[k]
+        V_next = Vn[k]  # V(x_{j_{k+1}}): x_{j_k + 1} is the next event's x
+        U_hat = V_next + rho[k + 1] * (q_hat(k + 1) - V_next)  # U-hat*_{j_k + 1} of (6.10)
+        return r[k] + gamma * U_hat
+
+    return q_hat(0) - V0, levels
+
+
+def chain_td(V: np.ndarray, Vn: np.ndarray, rho: np.ndarray, r: np.ndarray, boot: np.ndarray,
+             xi: np.ndarray, live: np.ndarray, gamma: float, lam_max: float,
+             ups_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """d_i = q-hat*_i - V(x_i) of (6.14) for B draws at once, as the unrolled sum of the module
+    docstring, and the number of levels each took (``q_hat_literal`` is the per-sample form).
+
+    Rows are draws, columns levels 0..D (the padded layout of ``Chains``): V (B,) = V(x_i);
+    Vn, rho, r, boot (B, D + 1): V(x'), rho (6.8), r and gamma (0 for a terminal x') of each
+    level; xi, live (B, D): xi_k / lambda_max and whether level k + 1 exists.
+    """
+    D = xi.shape[1]
+    Vx = np.concatenate((V[:, None], Vn[:, :D]), 1)  # V(x_{j_k}) = V(x'_{j_{k-1}})
+    dk = one_step_td(r, boot, Vn, Vx)  # the one-step d of each level
+    lam = lambda_sequence(rho, gamma, lam_max, ups_max)  # (6.15)
+    go = (xi < lam / lam_max) & live  # (6.14): xi_k < lambda_{i+k}
+    reached = np.logical_and.accumulate(go, 1)  # level k + 1 is reached
+    w = np.cumprod(gamma * rho[:, 1:], 1)  # prod_{m=1}^{k} gamma rho_{j_m}
+    d = dk[:, 0] + np.where(reached, w * dk[:, 1:], 0.0).sum(1)
+    return d, 1.0 + reached.sum(1)
 
 
 def upsilon(rho: np.ndarray, lam: np.ndarray, gamma: float) -> np.ndarray:
@@ -130,8 +205,17 @@ class Chains:
                       self.live[s0:s1, :D])
 
 
+@dataclass(frozen=True, slots=True)
+class LambdaSamples(Samples):
+    """IRAWC(lambda)'s: Samples (level 0 of each draw) and the chains its recursions may visit,
+    what its step 4(a) reads."""
+
+    chains: Chains
+
+
 class IRAWCLambda(IRAWC):
     name = "irawc_lambda"
+    _state = ("successor", "_prev")  # checkpointed besides IRAWC's (core/state.py)
 
     def __init__(self, cfg, plant, seed: int) -> None:
         super().__init__(cfg, plant, seed)
@@ -142,6 +226,8 @@ class IRAWCLambda(IRAWC):
         self._prev: tuple[int, Transition] | None = None  # the last event stored, and its slot
 
     def _store(self, tr: Transition) -> int:
+        """Step 3: the five goes into D (IRAWC's), and the link that makes it the successor of
+        the previous event if it continues it (the "x_{i+2}" of (6.14))."""
         slot = super()._store(tr)
         if slot >= len(self.successor):
             grown = np.full(self.db.capacity, -1, dtype=np.int64)
@@ -158,7 +244,7 @@ class IRAWCLambda(IRAWC):
         self._prev = (slot, tr)
         return slot
 
-    def _samples(self, idx: np.ndarray) -> tuple[torch.Tensor | Chains, ...]:
+    def _samples(self, idx: np.ndarray) -> LambdaSamples:
         """IRAWC's X, u, ln phi_t of the drawn events, and the Chains their recursions may
         visit: the levels G are drawn here (see the module docstring), for the whole call."""
         n, lam_max = len(idx), self.a.lambda_max
@@ -202,19 +288,20 @@ class IRAWCLambda(IRAWC):
             np.concatenate((zero, np.cumsum(depth))), Fn, Fn[~last], u[deeper], logp[deeper],
             pos, pos[deeper], r.reshape(n, D + 1), boot.reshape(n, D + 1), xi, live_k,
         )
-        return X, u[~deeper], logp[~deeper], chains
+        return LambdaSamples(X, u[~deeper], logp[~deeper], chains)
 
     def _chain(
         self, V: torch.Tensor, rho: torch.Tensor, ch: Chains
     ) -> tuple[torch.Tensor, np.ndarray]:
         """q-hat*_{t_i} - V(x_{t_i}) by (6.14) with the lambdas of (6.15), and the number of
-        levels of each recursion, for a minibatch."""
+        levels of each recursion, for a minibatch: V and rho (6.8) of every level at the current
+        weights, then ``chain_td``."""
         a, B = self.a, len(V)
         D = ch.xi.shape[1]
         Vn_rows = self.critic(ch.Xn)[:, 0]
         if D == 0:  # no draw goes past level 0: IRAWC's d_i, to the last bit
             boot, r = torch.as_tensor(ch.boot[:, 0]), torch.as_tensor(ch.r[:, 0])
-            return r + boot * Vn_rows - V, np.ones(B)
+            return one_step_td(r, boot, Vn_rows, V), np.ones(B)
         logp = self.dist.log_prob(ch.ud, self.actor(ch.Xd))
         rho_rows = rho_and_grad_coef(logp, ch.logpd, a.rho_b)[0]  # (6.8) at levels >= 1
         Vn = np.zeros(B * (D + 1))
@@ -224,24 +311,20 @@ class IRAWCLambda(IRAWC):
         rh[ch.apos] = rho_rows.numpy()
         rh = rh.reshape(B, D + 1)
         rh[:, 0] = rho.numpy()
-        Vx = np.concatenate((V.numpy()[:, None], Vn[:, :D]), 1)  # V(x_{j_k}) = V(x'_{j_{k-1}})
-        dk = ch.r + ch.boot * Vn - Vx  # the one-step d of each level
-        lam = lambda_sequence(rh, a.gamma, a.lambda_max, a.upsilon_max)
-        go = (ch.xi < lam / a.lambda_max) & ch.live  # (6.14): xi_k < lambda_{i+k}
-        reached = np.logical_and.accumulate(go, 1)  # level k + 1 is reached
-        w = np.cumprod(a.gamma * rh[:, 1:], 1)  # prod_{m=1}^{k} gamma rho_{j_m}
-        d = dk[:, 0] + np.where(reached, w * dk[:, 1:], 0.0).sum(1)
-        return torch.from_numpy(d), 1.0 + reached.sum(1)
+        d, levels = chain_td(V.numpy(), Vn, rh, ch.r, ch.boot, ch.xi, ch.live,
+                             a.gamma, a.lambda_max, a.upsilon_max)
+        return torch.from_numpy(d), levels
 
-    def _td(self, V: torch.Tensor, rho: torch.Tensor, ch: Chains) -> torch.Tensor:
+    def _td(self, V: torch.Tensor, rho: torch.Tensor, mb: LambdaSamples) -> torch.Tensor:
         """Step 4(a) of 7.1.3: d_i = q-hat*_{t_i} - V(x_{t_i})."""
-        return self._chain(V, rho, ch)[0]
+        return self._chain(V, rho, mb.chains)[0]
 
     def estimate(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One draw of q-hat*_{t_i} (6.14) for each slot in idx at the current weights, and the
         number of levels each recursion took. Nothing is updated."""
-        X, u, logp_old, ch = self._samples(np.asarray(idx, dtype=np.int64))
-        V = self.critic(X)[:, 0]
-        rho = rho_and_grad_coef(self.dist.log_prob(u, self.actor(X)), logp_old, self.a.rho_b)[0]
-        d, levels = self._chain(V, rho, ch)
+        s = self._samples(np.asarray(idx, dtype=np.int64))
+        V = self.critic(s.X)[:, 0]
+        rho = rho_and_grad_coef(self.dist.log_prob(s.u, self.actor(s.X)), s.logp_old,
+                                self.a.rho_b)[0]
+        d, levels = self._chain(V, rho, s.chains)
         return (V + d).numpy(), levels

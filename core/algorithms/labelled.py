@@ -8,7 +8,7 @@ For a hierarchical controller the action u_t only parametrises the low-level law
 
 and the internal loop raises (or lowers) the density phi^L(L_i; H_i, theta(x_i; w_theta)) of
 labels that lead to large future rewards. With n = 2, delta_1 = 0, delta_2 = Delta/2 (7.3.2)
-L is the pair of PD torques before clipping and H the pair of states (SPEC-NOTES 9); for
+L is the pair of PD torques before clipping and H the pair of states (spec-deviations 9); for
 u ~ N(theta, sigma^2 I) phi^L is normal (core/labels.PDLabelDensity).
 
 Everything else is the unlabelled algorithm's: the estimators, the intensity, the bounded

@@ -1,8 +1,9 @@
 """On-Line Modeling HDP with randomized control: Table 7.6 (section 7.2.4), Tables 7.7, 7.8.
 
 Networks: the actor A(x; w_A) (``self.actor``, M^A), the critic V(x; w_V) (``self.critic``,
-M^V), and the learned model of the plant: R~(x, u; w_R) of R (2.4) (``self.model_r``, M^R,
-one output) and S~(x, u; w_S) of S (2.5) (``self.model_s``, M^S, one output per feature). The
+M^V, the base class's ``make_critic``: Table 7.6 learns V, not Q), and the learned model of
+the plant: R~(x, u; w_R) of R (2.4) (``self.model_r``, M^R, one output) and S~(x, u; w_S) of
+S (2.5) (``self.model_s``, M^S, one output per feature), drawn in that order after V. The
 model networks take [f(x), u / s] (``core/algorithms/acd.py``). With
 
   Q(x, u) = R~(x, u) + gamma V(S~(x, u))            (2.4), (2.5), Table 7.6 step 4
@@ -22,7 +23,7 @@ Readings (docs/spec-deviations.md):
 - S~ models the next *feature vector* f(x_{t+1}) = E(f(x_{t+1}) | x_t, u_t), not the raw state:
   V reads S~'s output directly and the pole angle enters as (sin, cos), without a wrap at 2 pi.
   Step 3's "s_{t+1}" is read as this target, and step 4's "V(S(x, u; w_S))" as V(S~(x, u)).
-- Termination (SPEC-NOTES 2): when x_{t+1} was not acceptable, steps 4 and 5 use
+- Termination (spec-deviations 2): when x_{t+1} was not acceptable, steps 4 and 5 use
   Q(x_t, a) = R~(x_t, a) without the gamma V(S~) term. The flag is the one observed for u_t, the
   only outcome the learner sees; R~ carries the -30 of the track bound (it learns E r).
 - The steps run in the table's order, each with the weights the previous steps left: step 4 uses
@@ -34,7 +35,7 @@ from __future__ import annotations
 import torch
 
 from irl.core.algorithms.acd import OneStepACD
-from irl.core.algorithms.irawc import bound_G
+from irl.core.algorithms.estimators import bound_G
 from irl.core.approximators import DTYPE, ArctanMLP
 from irl.core.config import RunConfig
 from irl.core.plants import Plant
@@ -42,6 +43,7 @@ from irl.core.plants import Plant
 
 class OLMHDP(OneStepACD):
     name = "olmhdp"
+    _state = ("model_r", "model_s")  # checkpointed besides the base's (core/state.py)
 
     def __init__(self, cfg: RunConfig, plant: Plant, seed: int) -> None:
         super().__init__(cfg, plant, seed)
@@ -75,7 +77,7 @@ class OLMHDP(OneStepACD):
         St, scache = S.forward(Z)
         err_s = Xn - St
         S.params.add_(S.vjp(scache, err_s), alpha=a.beta_s)
-        # Step 4: dQ/da at a = A(x_t), bounded by G, back-propagated through the actor.
+        # Step 4: dQ/da at a = A(x_t), bounded by G (7.1), back-propagated through the actor.
         A, acache = self.actor.forward(X)
         _, dQ_dA = self.q_and_grad(X, A, not terminal)
         g = bound_G(dQ_dA, A, a.theta_low, a.theta_high, a.g_c)

@@ -16,7 +16,7 @@ class RAWC(OneStepAlgorithm):
         f = self.plant.features(np.stack([tr.x, tr.x_next]).astype(np.float64))
         X = torch.as_tensor(f, dtype=DTYPE)
         V, cache = self.critic.forward(X[:1])
-        # Step 3: d_t = r + gamma V(x_{t+1}) - V(x_t); terminal: no bootstrap (SPEC-NOTES 2).
+        # Step 3: d_t = r + gamma V(x_{t+1}) - V(x_t); terminal: no bootstrap (spec-deviations 2).
         v_next = 0.0 if tr.terminal else float(self.critic(X[1:])[0, 0])
         d = tr.r + self.a.gamma * v_next - float(V[0, 0])
         theta, acache = self.actor.forward(X[:1])

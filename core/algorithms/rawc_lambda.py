@@ -3,7 +3,7 @@
 Per control step, on that step alone (d_t as in Table 4.1 step 3):
 
   3. d_t = r_{t+1} + gamma V(x_{t+1}) - V(x_t)
-     (d_t = r_{t+1} - V(x_t) if x_{t+1} is not acceptable; a time-out bootstraps: SPEC-NOTES 2)
+     (d_t = r_{t+1} - V(x_t) if x_{t+1} is not acceptable; a time-out bootstraps: spec-deviations 2)
   4. m_theta := gamma lambda m_theta + dtheta(x_t)/dw_theta d ln phi(u_t; theta)/dtheta   (4.25)
      w_theta += beta^theta d_t m_theta
   5. m_V     := gamma lambda m_V + dV(x_t)/dw_V                                        (4.26)
@@ -28,6 +28,7 @@ from irl.core.approximators import DTYPE
 
 class RAWCLambda(RAWC):
     name = "rawc_lambda"
+    _state = ("m_theta", "m_V", "_prev")  # checkpointed besides the base's (core/state.py)
 
     def __init__(self, cfg, plant, seed: int) -> None:
         super().__init__(cfg, plant, seed)
@@ -50,7 +51,7 @@ class RAWCLambda(RAWC):
         f = self.plant.features(np.stack([tr.x, tr.x_next]).astype(np.float64))
         X = torch.as_tensor(f, dtype=DTYPE)
         V, vcache = self.critic.forward(X[:1])
-        # Step 3: the temporal difference; terminal: no bootstrap (SPEC-NOTES 2).
+        # Step 3: the temporal difference; terminal: no bootstrap (spec-deviations 2).
         v_next = 0.0 if tr.terminal else float(self.critic(X[1:])[0, 0])
         d = tr.r + a.gamma * v_next - float(V[0, 0])
         theta, acache = self.actor.forward(X[:1])
