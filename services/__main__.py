@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from irl.messages import SERVICES
-from irl.services.runtime import load_run_config, run_service
+from irl.services.process import load_run_config, run_service
 
 ap = argparse.ArgumentParser(prog="python -m irl.services", description=__doc__)
 ap.add_argument("name", choices=SERVICES)

@@ -212,6 +212,16 @@ class Bus:
         self._queryables: list[zenoh.Queryable] = []
 
     # -- publishing -------------------------------------------------------------------------
+    def sequence_numbers(self) -> dict[str, int]:
+        """The next ``seq`` of each topic this process publishes (for a checkpoint)."""
+        return dict(self._seq)
+
+    def continue_sequences(self, seqs: dict[str, int]) -> None:
+        """Continue each topic's sequence at ``seqs[topic]`` at least (a restarted process
+        carries on after what its predecessor published; never goes back)."""
+        for suffix, n in seqs.items():
+            self._seq[suffix] = max(self._seq[suffix], int(n))
+
     def publish(self, suffix: str, plant_time: float, **fields) -> BaseModel:
         """Build the topic's model with a fresh header, send its JSON; returns the message."""
         topic = TOPICS[suffix]

@@ -20,15 +20,14 @@ import time
 
 import numpy as np
 
-from irl.core.algorithms import ALGORITHMS
-from irl.core.algorithms.labelled import make_label_phi
 from irl.core.config import RunConfig
+from irl.core.plants import build_plant
 from irl.core.policy import Decision, make_policy
-from irl.core.runner import build_plant
 from irl.core.seeding import derive_seeds
+from irl.core.transitions import TransitionBuilder
 from irl.messages import PlantState, PolicyWeights
-from irl.services.bus import Bus
-from irl.services.runtime import StopFlag, raise_priority, setup_logging
+from irl.services.bus import Bus, Inbox, Liveness
+from irl.services.process import StopFlag, raise_priority, setup_logging
 
 
 def run(cfg: RunConfig) -> None:
@@ -45,112 +44,139 @@ def run(cfg: RunConfig) -> None:
     live = bus.watch_alive()
     try:
         if bus.wait_alive(["recorder", "learner"], timeout=60, stop=stop):
-            _loop(cfg, bus, states, weights, live, stop, log)
+            Explorer(cfg, bus, states, weights, live, log).run(stop)
     finally:
         bus.close()
 
 
-def _loop(cfg: RunConfig, bus: Bus, states, weights, live, stop: StopFlag, log) -> None:
-    plant = build_plant(cfg)
-    policy = make_policy(cfg, plant)
-    label_phi = make_label_phi(cfg, plant) if ALGORITHMS[cfg.algorithm.name].labelled else None
-    rng = np.random.default_rng(derive_seeds(cfg.seed)["explorer"])
-    lockstep = cfg.clock == "lockstep"
-    version = -1
-    sent = 0
-    new_learner = False  # the learner's token went: adopt the next weights, whatever version
+class Explorer:
+    """The exploration loop between two states: the policy and the weights version it holds,
+    the transitions sent, the decision that answered the last state. ``run`` answers each
+    state with the lockstep or the realtime handler."""
 
-    def adopt(msg: PolicyWeights) -> None:
-        nonlocal version, sent, new_learner
-        if msg.version <= version and not new_learner:
+    def __init__(self, cfg: RunConfig, bus: Bus, states: Inbox, weights: Inbox,
+                 live: Liveness, log) -> None:
+        self.cfg, self.bus, self.states, self.weights, self.live, self.log = \
+            cfg, bus, states, weights, live, log
+        self.plant = build_plant(cfg)
+        self.policy = make_policy(cfg, self.plant)
+        self.build = TransitionBuilder(cfg, self.plant)
+        self.rng = np.random.default_rng(derive_seeds(cfg.seed)["explorer"])
+        self.version = -1  # of the weights acted with
+        self.sent = 0  # transitions published
+        self.new_learner = False  # the learner's token went: adopt the next weights, any version
+        self.prev: tuple[PlantState, Decision, int] | None = None  # the last state answered
+
+    def run(self, stop: StopFlag) -> None:
+        self.take_weights(stop, wait=True)  # the learner's initial (after our restart: newest)
+        self.bus.declare_alive()  # ready to answer: the plant starts a trial when it sees this
+        answer = self.lockstep if self.cfg.clock == "lockstep" else self.realtime
+        while not stop() or not self.states.q.empty():  # on stop, the states still queued
+            self.watch_learner(stop)
+            s = self.states.get(PlantState, self.cfg.run_id, timeout=0.2)
+            if s is None:
+                continue
+            if len(s.x) != self.plant.state_dim or (s.trial_step > 0 and s.reward is None):
+                self.states.reject("state of wrong shape or without its reward")
+                continue
+            answer(s, stop)
+        self.log.info("stopped; rejected inputs: %s",
+                      dict(self.states.rejected + self.weights.rejected) or "none")
+
+    # -- the two clocks ---------------------------------------------------------------------
+    def lockstep(self, s: PlantState, stop: StopFlag) -> None:
+        """The five goes first (the learner works on it while we wait for its weights)."""
+        five = self.transition_into(s)
+        if five is not None:
+            self.send(five, s.plant_time)
+        if not (s.terminal or s.truncated):
+            self.take_weights(stop, wait=True)
+            self.act(s)
+
+    def realtime(self, s: PlantState, stop: StopFlag) -> None:
+        """The action goes first, the five after it (unless no action is due)."""
+        five = self.transition_into(s)
+        if not (s.terminal or s.truncated):
+            self.take_weights(stop, wait=False)
+            self.act(s)
+        if five is not None:
+            self.send(five, s.plant_time)
+
+    # -- the steps both clocks share --------------------------------------------------------
+    def transition_into(self, s: PlantState) -> dict | None:
+        """The fields of the transition that ends in state ``s``, if the last state answered
+        was its predecessor in the trial and its action was applied in time."""
+        prev, self.prev = self.prev, None
+        if prev is None:
+            return None
+        ps, dec, ver = prev
+        if s.trial != ps.trial or s.trial_step != ps.trial_step + 1 or s.action_missed:
+            return None
+        try:  # the learner's reward adds any theta-dependent term (the lift's r4, 7.3.2)
+            five = self.build.five(self.policy, ps.x, dec, s.reward, s.x, s.terminal,
+                                   ps.trial, s.label)
+        except (TypeError, ValueError):  # the labelled family (6.4) needs [L, H]
+            self.states.reject("state without a valid label")
+            return None
+        return dict(step=ps.step, truncated=s.truncated, weights_version=ver, **five.fields())
+
+    def send(self, five: dict, plant_time: float) -> None:
+        self.bus.publish("explorer/transition", plant_time, **five)
+        self.sent += 1
+
+    def act(self, s: PlantState) -> None:
+        """Table 5.1 step 1: u ~ phi(. ; theta(x; w)) with the newest weights held."""
+        dec = self.policy.act(np.asarray(s.x), self.rng)
+        self.bus.publish("explorer/action", s.plant_time, step=s.step, u=dec.u.tolist(),
+                         theta=dec.theta.tolist(), logphi=dec.logphi,
+                         weights_version=self.version)
+        self.prev = (s, dec, self.version)
+
+    # -- weights ----------------------------------------------------------------------------
+    def adopt(self, msg: PolicyWeights) -> None:
+        if msg.version <= self.version and not self.new_learner:
             return
         try:
-            policy.actor.set_flat(msg.weights)
+            self.policy.actor.set_flat(msg.weights)
         except ValueError as e:
-            weights.reject(f"weights: {e}")
+            self.weights.reject(f"weights: {e}")
             return
-        if new_learner:
-            log.info("weights of the new learner: version %d (was %d)", msg.version, version)
-            if lockstep:
-                sent = msg.version  # what the new learner has is what it is owed
-            new_learner = False
-        version = msg.version
+        if self.new_learner:
+            self.log.info("weights of the new learner: version %d (was %d)", msg.version,
+                          self.version)
+            if self.cfg.clock == "lockstep":
+                self.sent = msg.version  # what the new learner has is what it is owed
+            self.new_learner = False
+        self.version = msg.version
 
-    def take_weights(wait: bool) -> None:
+    def take_weights(self, stop: StopFlag, wait: bool) -> None:
         """Adopt the newest valid weights; with ``wait``, until version >= transitions sent."""
         asked = 0.0  # when we last asked the learner's queryable
         while not stop():
-            behind = wait and version < sent
-            msg = weights.get(PolicyWeights, cfg.run_id, timeout=0.2 if behind else 0)
+            behind = wait and self.version < self.sent
+            msg = self.weights.get(PolicyWeights, self.cfg.run_id, timeout=0.2 if behind else 0)
             if msg is not None:
-                adopt(msg)
+                self.adopt(msg)
                 # A stream of rejected weights must not keep us from asking the learner.
                 if not behind or time.monotonic() - asked < 0.5:
                     continue
             elif not behind:
                 return
-            watch_learner()
-            if version < 0:  # (re)started after the learner published: ask it
+            self.watch_learner(stop)
+            if self.version < 0:  # (re)started after the learner published: ask it
                 asked = time.monotonic()
-                raw = bus.get_latest("learner/weights", 0.5)
-                if raw and (latest := weights.decode(raw, PolicyWeights, cfg.run_id)):
-                    adopt(latest)
+                raw = self.bus.get_latest("learner/weights", 0.5)
+                if raw and (latest := self.weights.decode(raw, PolicyWeights, self.cfg.run_id)):
+                    self.adopt(latest)
 
-    def watch_learner() -> None:
-        nonlocal new_learner
-        for name, up in live.poll():
+    def watch_learner(self, stop: StopFlag) -> None:
+        for name, up in self.live.poll():
             if name != "learner":
                 continue
             if up:
-                log.info("learner alive")
-            elif not new_learner:
-                take_weights(False)  # the last weights of the one that went, if still queued
-                new_learner = True
-                log.warning("learner gone: controlling with weights version %d", version)
-
-    take_weights(True)  # the learner's initial (or, after a restart of ours, newest) weights
-    bus.declare_alive()  # ready to answer: the plant starts a trial when it sees this token
-    prev: tuple[PlantState, Decision, int] | None = None
-    while not stop() or not states.q.empty():  # on stop, hand over the states still queued
-        watch_learner()
-        s = states.get(PlantState, cfg.run_id, timeout=0.2)
-        if s is None:
-            continue
-        if len(s.x) != plant.state_dim or (s.trial_step > 0 and s.reward is None):
-            states.reject("state of wrong shape or without its reward")
-            continue
-        tr = None
-        if prev is not None:
-            ps, dec, ver = prev
-            if s.trial == ps.trial and s.trial_step == ps.trial_step + 1 and not s.action_missed:
-                # The learner's reward adds any theta-dependent term (the lift's r4, 7.3.2)
-                # at the weights that drew u_t, as core/runner.py does.
-                r = policy.learning_reward(s.reward, np.asarray(s.x))
-                tr = dict(step=ps.step, trial=ps.trial, x=ps.x, u=dec.u.tolist(), r=r,
-                          x_next=s.x, logphi=dec.logphi, terminal=s.terminal,
-                          truncated=s.truncated, weights_version=ver)
-                if label_phi is not None:  # the labelled family (6.4): [L, H] and phi^L
-                    try:
-                        lh, lp = label_phi.stored(s.label, dec.theta)
-                        tr.update(label=lh.tolist(), label_logphi=lp)
-                    except (TypeError, ValueError):
-                        states.reject("state without a valid label")
-                        tr = None
-        prev = None
-        # Lockstep: the five goes first (the learner works on it while we wait for it).
-        # Realtime: the action goes first, the five after it, unless no action is due.
-        if tr is not None and (lockstep or s.terminal or s.truncated):
-            bus.publish("explorer/transition", s.plant_time, **tr)
-            sent += 1
-            tr = None
-        if s.terminal or s.truncated:
-            continue
-        take_weights(lockstep)
-        dec = policy.act(np.asarray(s.x), rng)
-        bus.publish("explorer/action", s.plant_time, step=s.step, u=dec.u.tolist(),
-                    theta=dec.theta.tolist(), logphi=dec.logphi, weights_version=version)
-        prev = (s, dec, version)
-        if tr is not None:
-            bus.publish("explorer/transition", s.plant_time, **tr)
-            sent += 1
-    log.info("stopped; rejected inputs: %s", dict(states.rejected + weights.rejected) or "none")
+                self.log.info("learner alive")
+            elif not self.new_learner:
+                self.take_weights(stop, False)  # the last weights of the one that went, if queued
+                self.new_learner = True
+                self.log.warning("learner gone: controlling with weights version %d",
+                                 self.version)

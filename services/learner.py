@@ -7,14 +7,14 @@ step's intensity; a transition arriving mid-work first publishes the weights rea
 and the unfinished remainder is dropped (it would otherwise pile up without bound).
 
 Nothing is lost to a crash: each transition goes into the learner's store
-(``services/store.py``) before it is learned, and the whole algorithm is checkpointed every
+(``services/store.py``) before it is learned, and the algorithm's state is checkpointed every
 ``persist.checkpoint_every`` transitions / ``persist.checkpoint_period_s`` seconds. A learner
 that finds its store on disk is a restart: it loads the checkpoint, learns the store's later
 transitions again (lockstep: with their whole intensity, so the run stays bit-identical), takes
 from the run's MCAP those it never received (its subscriber is up before it reads the file),
 and carries on, weights versions and sequence numbers continuing. A gap in the transitions'
 ``seq`` later on is filled from the MCAP too. ``persist.resume`` starts a fresh run from a
-recording's database and last weights (``services/offline.py``).
+recording's database and last weights (``services/restore.py``).
 """
 
 from __future__ import annotations
@@ -22,15 +22,17 @@ from __future__ import annotations
 import os
 import time
 
-from irl.core.algorithms import Transition, make_algorithm
+from irl.core.algorithms import Algorithm, Transition, make_algorithm
 from irl.core.config import RunConfig
-from irl.core.runner import build_plant
+from irl.core.plants import build_plant
 from irl.core.seeding import derive_seeds
 from irl.core.transitions import TransitionBuilder
 from irl.messages import TransitionMsg
-from irl.services.bus import Bus
+from irl.services.bus import Bus, Inbox
+from irl.services.process import StopFlag, setup_logging
 from irl.services.recorder import FLUSH_PERIOD_S
-from irl.services.runtime import StopFlag, setup_logging
+from irl.services.recordings import iter_messages
+from irl.services.restore import resume_algorithm
 from irl.services.store import LearnerStore, run_files
 
 
@@ -48,24 +50,18 @@ def run(cfg: RunConfig) -> None:
     bus.declare_alive()
     try:
         if bus.wait_alive(["recorder"], timeout=60, stop=stop):
-            _loop(cfg, bus, inbox, stop, log)
+            store = LearnerStore(cfg)
+            try:
+                Learner(cfg, bus, inbox, store, log).run(stop)
+            finally:
+                store.close()
     finally:
         bus.close()
-
-
-def _loop(cfg: RunConfig, bus: Bus, inbox, stop: StopFlag, log) -> None:
-    store = LearnerStore(cfg)
-    try:
-        _learn(cfg, bus, inbox, stop, log, store)
-    finally:
-        store.close()
 
 
 def _mcap_transitions(cfg: RunConfig, seqs: dict[str, int] | None = None) -> list[TransitionMsg]:
     """The run's recorded transitions in file order (every segment, unfinished ones too);
     ``seqs`` collects the learner's own last recorded sequence numbers."""
-    from irl.services.recordings import iter_messages
-
     out = []
     for path in run_files(cfg):
         for suffix, m in iter_messages(path, {"explorer/transition", "learner/weights",
@@ -77,55 +73,6 @@ def _mcap_transitions(cfg: RunConfig, seqs: dict[str, int] | None = None) -> lis
             elif seqs is not None:
                 seqs[suffix] = max(seqs.get(suffix, 0), m.seq + 1)
     return out
-
-
-def _restore(cfg: RunConfig, bus: Bus, store: LearnerStore, log):
-    """The algorithm as the run left it: the checkpoint, then the store's later transitions,
-    then (after a restart) the run's MCAP for those the learner never received."""
-    plant = build_plant(cfg)
-    build = TransitionBuilder(cfg, plant)
-    ck = store.load_checkpoint()
-    if ck is not None:
-        algo, base, covered = ck["algo"], ck["version_base"], ck["lines"]
-        bus._seq.update(ck["seqs"])
-    elif cfg.persist.resume:
-        from irl.services.restore import resume_algorithm
-
-        algo = resume_algorithm(cfg.persist.resume, cfg)
-        base, covered = algo.n_observed, 0
-        store.checkpoint(algo, base, bus._seq)  # a restart finds the resumed database here
-        log.info("resumed from %s: %d transitions, weights of its learner",
-                 cfg.persist.resume, algo.n_observed)
-    else:
-        algo = make_algorithm(cfg, plant, derive_seeds(cfg.seed)["learner"])
-        base, covered = 0, 0
-    todo = list(store.transitions[covered:])
-    steps = {m.step for m in store.transitions}
-    if store.restarted:
-        # Everything published before our subscriber was declared reaches the MCAP within a
-        # flush period or two; what came after is in the inbox. Read the file after both.
-        time.sleep(2 * FLUSH_PERIOD_S + 0.3)
-        seqs: dict[str, int] = {}
-        missed = [m for m in _mcap_transitions(cfg, seqs) if m.step not in steps]
-        for suffix, n in seqs.items():
-            bus._seq[suffix] = max(bus._seq[suffix], n)
-        missed = list({m.step: m for m in missed}.values())
-        missed.sort(key=lambda m: m.step)
-        for m in missed:
-            store.append(m.model_dump_json().encode())
-            steps.add(m.step)
-        todo += missed
-        log.info("restart: checkpoint at %d transitions, %d more from the store, %d from the "
-                 "recording", algo.n_observed, len(todo) - len(missed), len(missed))
-    lockstep = cfg.clock == "lockstep"
-    for m in todo:  # lockstep: the whole intensity again, exactly as the first time
-        tr = build.transition(m)
-        if tr is not None:
-            owed = algo.observe(tr)
-            if lockstep:  # realtime drops a superseded step's work anyway
-                algo.update(owed)
-    last_seq = max((m.seq for m in [*store.transitions, *todo]), default=-1)
-    return algo, base, steps, last_seq
 
 
 def _fill_gap(cfg: RunConfig, steps: set[int], lo: int, hi: int, log) -> list[TransitionMsg]:
@@ -146,104 +93,182 @@ def _fill_gap(cfg: RunConfig, steps: set[int], lo: int, hi: int, log) -> list[Tr
     return sorted(got.values(), key=lambda m: m.seq)
 
 
-def _learn(cfg: RunConfig, bus: Bus, inbox, stop: StopFlag, log, store: LearnerStore) -> None:
-    algo, base, steps, last_seq = _restore(cfg, bus, store, log)
-    build = TransitionBuilder(cfg, algo.plant)
-    lockstep = cfg.clock == "lockstep"
-    chunk = cfg.algorithm.minibatch
-    plant_time, owed, done = 0.0, 0, 0
-    t_rate, n_rate, rate = time.monotonic(), 0, 0.0
-    last_ck_n, last_ck_t = algo.n_observed, time.monotonic()
+class Learner:
+    """The learner between two messages: the algorithm, what it owes the newest step, what is
+    published and checkpointed. ``run`` picks the lockstep or the realtime handler."""
 
-    def publish() -> None:
-        nonlocal t_rate, n_rate, rate
-        bus.publish("learner/weights", plant_time, version=algo.n_observed - base,
-                    algorithm=algo.name, n_params=algo.actor.n_params,
-                    weights=algo.actor.get_flat().tolist())
-        now = time.monotonic()
-        if now - t_rate > 1.0:
-            rate = (algo.total_updates - n_rate) / (now - t_rate)
-            t_rate, n_rate = now, algo.total_updates
-        st = algo.step_stats
-        k = max(st.updates, 1)
-        db = getattr(algo, "db", None)
-        bus.publish("learner/stats", plant_time, version=algo.n_observed - base,
-                    db_size=len(db) if db is not None else 0, updates=done, owed=owed_step,
-                    total_updates=algo.total_updates, mean_abs_td=st.sum_abs_td / k,
-                    mean_rho=st.sum_rho / k, updates_per_s=rate)
+    def __init__(self, cfg: RunConfig, bus: Bus, inbox: Inbox, store: LearnerStore, log) -> None:
+        self.cfg, self.bus, self.inbox, self.store, self.log = cfg, bus, inbox, store, log
+        plant = build_plant(cfg)
+        self.build = TransitionBuilder(cfg, plant)
+        self.algo, self.base = self._start(plant)
+        self.steps = {m.step for m in store.transitions}  # every step ids learned, to dedupe
+        self.last_seq = self._catch_up()
+        self.plant_time = 0.0  # of the newest transition
+        self.owed_step = 0  # sample updates owed for the newest step (Table 7.2 step 4)
+        self.owed = 0  # ... of those, still to do (realtime)
+        self.done = 0  # ... and done
+        self.pending = False  # realtime: the newest step's weights are not yet published
+        self._rate_t, self._rate_n, self.rate = time.monotonic(), 0, 0.0  # updates/s
+        self._ck_n, self._ck_t = self.algo.n_observed, time.monotonic()  # last checkpoint
 
-    def maybe_checkpoint(force: bool = False) -> None:
-        nonlocal last_ck_n, last_ck_t
-        p = cfg.persist
-        if algo.n_observed == last_ck_n and not force:
-            return
-        if force or algo.n_observed - last_ck_n >= p.checkpoint_every or \
-                time.monotonic() - last_ck_t >= p.checkpoint_period_s:
-            store.checkpoint(algo, base, bus._seq)
-            last_ck_n, last_ck_t = algo.n_observed, time.monotonic()
+    # -- start: a fresh run, a restart, or a resumed recording ------------------------------
+    def _start(self, plant) -> tuple[Algorithm, int]:
+        """The algorithm as the run left it (the checkpoint), or as a resumed recording left
+        it, or new; and the version base (the transitions a resumed run started with)."""
+        cfg, store = self.cfg, self.store
+        ck = store.load_checkpoint(cfg)
+        if ck is not None:
+            self.bus.continue_sequences(ck.seqs)
+            self._covered = ck.lines
+            return ck.algo, ck.version_base
+        self._covered = 0
+        if cfg.persist.resume:
+            algo = resume_algorithm(cfg.persist.resume, cfg)
+            store.checkpoint(algo, algo.n_observed, self.bus.sequence_numbers())
+            self.log.info("resumed from %s: %d transitions, weights of its learner",
+                          cfg.persist.resume, algo.n_observed)
+            return algo, algo.n_observed
+        return make_algorithm(cfg, plant, derive_seeds(cfg.seed)["learner"]), 0
 
-    def take(m: TransitionMsg) -> Transition | None:
-        """Into the store (flushed) and the database; None for a duplicate or a bad five."""
-        tr = build.transition(m)
-        if tr is None:
-            inbox.reject("transition of wrong shape")
-            return None
-        store.append(m.model_dump_json().encode())
-        steps.add(m.step)
-        return tr
+    def _catch_up(self) -> int:
+        """Learn the store's transitions after the checkpoint and, after a restart, those the
+        run's MCAP has and the learner never received; returns the last seq learned."""
+        store = self.store
+        todo = list(store.transitions[self._covered:])
+        if store.restarted:
+            # Everything published before our subscriber was declared reaches the MCAP within
+            # a flush period or two; what came after is in the inbox. Read the file after both.
+            time.sleep(2 * FLUSH_PERIOD_S + 0.3)
+            seqs: dict[str, int] = {}
+            missed = [m for m in _mcap_transitions(self.cfg, seqs) if m.step not in self.steps]
+            self.bus.continue_sequences(seqs)
+            missed = sorted({m.step: m for m in missed}.values(), key=lambda m: m.step)
+            for m in missed:
+                store.append(m.model_dump_json().encode())
+                self.steps.add(m.step)
+            todo += missed
+            self.log.info("restart: checkpoint at %d transitions, %d more from the store, %d "
+                          "from the recording", self.algo.n_observed, len(todo) - len(missed),
+                          len(missed))
+        for m in todo:  # lockstep: the whole intensity again, exactly as the first time
+            tr = self.build.transition(m)
+            if tr is not None:
+                owed = self.algo.observe(tr)
+                if self.cfg.clock == "lockstep":  # realtime drops a superseded step's work
+                    self.algo.update(owed)
+        return max((m.seq for m in [*store.transitions, *todo]), default=-1)
 
-    owed_step = 0
-    publish()  # the initial weights (after a restart: those reached, the version continuing)
-    pending = False
-    while True:
-        if stop() and (not lockstep or inbox.q.empty()):
-            break
-        wait = 0.2 if (lockstep or owed == 0) else 0
-        msg = inbox.get(TransitionMsg, cfg.run_id, timeout=wait)
-        if msg is None:
-            if owed > 0:  # realtime: one chunk of the internal loop, then look again
-                n = algo.update(min(owed, chunk))
-                owed -= n
-                done += n
-                if owed == 0:
-                    publish()
-                    pending = False
-                    maybe_checkpoint()
-            continue
-        if build.transition(msg) is None:  # before it can open a gap in the sequence
-            inbox.reject("transition of wrong shape")
-            continue
-        if msg.step in steps:  # had it already (the store, the MCAP, or sent twice)
-            last_seq = max(last_seq, msg.seq)
-            continue
-        batch = [msg]
-        if msg.seq > last_seq + 1:  # some never arrived: the recording has them
-            batch = [*_fill_gap(cfg, steps, last_seq + 1, msg.seq, log), msg]
-        last_seq = msg.seq
-        if pending:  # realtime: a new five interrupts the last step's work
-            publish()
-            pending = False
-        for m in batch:
-            tr = take(m)
-            if tr is None:
-                continue
-            plant_time = m.plant_time
-            owed_step = owed = algo.observe(tr)
-            done = 0
-            if lockstep:  # realtime: a backfilled five's work is superseded by the next
-                algo.update(owed)
-                done, owed = owed, 0
-        if lockstep:
-            publish()
-            maybe_checkpoint()
+    # -- the two clocks ---------------------------------------------------------------------
+    def run(self, stop: StopFlag) -> None:
+        self.publish()  # the initial weights (after a restart: those reached, version going on)
+        if self.cfg.clock == "lockstep":
+            self.lockstep(stop)
         else:
-            pending = True
-            if owed == 0:
-                publish()
-                pending = False
-                maybe_checkpoint()
-    if pending:  # the weights reached are the run's last: published and checkpointed
-        publish()
-    maybe_checkpoint(force=True)
-    log.info("stopped: %d transitions, database %d, %d sample updates", algo.n_observed,
-             len(getattr(algo, "db", ())), algo.total_updates)
+            self.realtime(stop)
+        if self.pending:  # the weights reached are the run's last: published and checkpointed
+            self.publish()
+        self.checkpoint(force=True)
+        self.log.info("stopped: %d transitions, database %d, %d sample updates",
+                      self.algo.n_observed, self.algo.db_size, self.algo.total_updates)
+
+    def lockstep(self, stop: StopFlag) -> None:
+        """Each transition with its step's whole intensity, then the weights; on stop, the
+        transitions still queued first."""
+        while not (stop() and self.inbox.q.empty()):
+            msg = self.inbox.get(TransitionMsg, self.cfg.run_id, timeout=0.2)
+            batch = self.accept(msg) if msg is not None else []
+            if not batch:
+                continue
+            for m, tr in batch:
+                self.observe(m, tr)
+                self.algo.update(self.owed)
+                self.done, self.owed = self.owed, 0
+            self.publish()
+            self.checkpoint()
+
+    def realtime(self, stop: StopFlag) -> None:
+        """The internal loop in minibatch chunks between messages; a new transition publishes
+        the weights reached so far and drops the rest of the superseded step's work."""
+        while not stop():
+            msg = self.inbox.get(TransitionMsg, self.cfg.run_id,
+                                 timeout=0 if self.owed else 0.2)
+            if msg is None:
+                if self.owed:
+                    n = self.algo.update(min(self.owed, self.cfg.algorithm.minibatch))
+                    self.owed -= n
+                    self.done += n
+                    if self.owed == 0:
+                        self.publish()
+                        self.checkpoint()
+                continue
+            batch = self.accept(msg)
+            if not batch:
+                continue
+            if self.pending:
+                self.publish()
+            for m, tr in batch:  # a backfilled five's work is superseded by the next one's
+                self.observe(m, tr)
+            self.pending = True
+            if self.owed == 0:
+                self.publish()
+                self.checkpoint()
+
+    # -- the steps both clocks share --------------------------------------------------------
+    def accept(self, msg: TransitionMsg) -> list[tuple[TransitionMsg, Transition]]:
+        """What ``msg`` adds to the database, in order (transitions that never arrived first,
+        from the recording), each already in the store; [] for a duplicate or a bad five."""
+        tr = self.build.transition(msg)  # checked before it can open a gap in the sequence
+        if tr is None:
+            self.inbox.reject("transition of wrong shape")
+            return []
+        if msg.step in self.steps:  # had it already (the store, the MCAP, or sent twice)
+            self.last_seq = max(self.last_seq, msg.seq)
+            return []
+        batch = []
+        if msg.seq > self.last_seq + 1:  # some never arrived: the recording has them
+            for m in _fill_gap(self.cfg, self.steps, self.last_seq + 1, msg.seq, self.log):
+                if (t := self.build.transition(m)) is not None:
+                    batch.append((m, t))
+                else:
+                    self.inbox.reject("transition of wrong shape")
+        batch.append((msg, tr))
+        self.last_seq = msg.seq
+        for m, _ in batch:  # into the store (flushed) before it is learned
+            self.store.append(m.model_dump_json().encode())
+            self.steps.add(m.step)
+        return batch
+
+    def observe(self, m: TransitionMsg, tr: Transition) -> None:
+        """Exploration-loop step 3: the five into D; the step's intensity is owed."""
+        self.plant_time = m.plant_time
+        self.owed_step = self.owed = self.algo.observe(tr)
+        self.done = 0
+
+    def publish(self) -> None:
+        """The actor's weights (version = this run's transitions) and the step's statistics."""
+        algo, version = self.algo, self.algo.n_observed - self.base
+        self.bus.publish("learner/weights", self.plant_time, version=version,
+                         algorithm=algo.name, n_params=algo.actor.n_params,
+                         weights=algo.weights().tolist())
+        now = time.monotonic()
+        if now - self._rate_t > 1.0:
+            self.rate = (algo.total_updates - self._rate_n) / (now - self._rate_t)
+            self._rate_t, self._rate_n = now, algo.total_updates
+        st = algo.stats
+        k = max(st.updates, 1)
+        self.bus.publish("learner/stats", self.plant_time, version=version,
+                         db_size=algo.db_size, updates=self.done, owed=self.owed_step,
+                         total_updates=algo.total_updates, mean_abs_td=st.sum_abs_td / k,
+                         mean_rho=st.sum_rho / k, updates_per_s=self.rate)
+        self.pending = False
+
+    def checkpoint(self, force: bool = False) -> None:
+        """Every ``checkpoint_every`` transitions or ``checkpoint_period_s``, and at the end."""
+        p, n = self.cfg.persist, self.algo.n_observed
+        if n == self._ck_n and not force:
+            return
+        if force or n - self._ck_n >= p.checkpoint_every or \
+                time.monotonic() - self._ck_t >= p.checkpoint_period_s:
+            self.store.checkpoint(self.algo, self.base, self.bus.sequence_numbers())
+            self._ck_n, self._ck_t = n, time.monotonic()

@@ -29,12 +29,12 @@ import time
 import numpy as np
 
 from irl.core.config import RunConfig
+from irl.core.plants import build_plant
 from irl.core.plants.base import label_of
-from irl.core.runner import build_plant
 from irl.core.seeding import derive_seeds
 from irl.messages import Action
-from irl.services.bus import Bus, Liveness
-from irl.services.runtime import StopFlag, raise_priority, setup_logging
+from irl.services.bus import Bus, Inbox, Liveness
+from irl.services.process import StopFlag, raise_priority, setup_logging
 
 
 def run(cfg: RunConfig) -> None:
@@ -52,7 +52,7 @@ def run(cfg: RunConfig) -> None:
                 log.error("peers did not come up within 60 s")
                 raise SystemExit(1)
             return
-        _loop(cfg, bus, actions, live, stop, log)
+        PlantLoop(cfg, bus, actions, live, log).run(stop)
     finally:
         bus.close()
 
@@ -60,126 +60,170 @@ def run(cfg: RunConfig) -> None:
 POLL_S = 0.01  # the longest the plant waits for an action before looking at the explorer's token
 
 
-def _loop(cfg: RunConfig, bus: Bus, actions, live: Liveness, stop: StopFlag, log) -> None:
-    plant = build_plant(cfg)
-    labelled = cfg.algorithm.labelled  # states carry [L, H] only for the labelled family
-    realtime = cfg.clock == "realtime"
-    dt = plant.dt
-    guard = cfg.action_guard_ms / 1000.0
-    step, trial, misses = 0, 0, 0
-    rewards: list[float] = []
-    lengths: list[int] = []
-    x, _ = plant.reset(seed=derive_seeds(cfg.seed)["plant"])
-    t_wait = time.monotonic() + 5.0  # the token the start-up query saw, on the subscriber too
-    while not live.is_alive("explorer") and time.monotonic() < t_wait and not stop():
-        time.sleep(POLL_S)
-    t0 = time.monotonic() + 0.05
+class LockstepClock:
+    """Each step waits for its action, however long; nothing is ever late."""
 
-    def deadline(k: int) -> float:
-        return t0 + k * dt
+    realtime = False
 
-    def sleep_until(t: float) -> None:
-        while (left := t - time.monotonic()) > 0:
+    def action_limit(self, step: int) -> float:
+        return float("inf")
+
+    def wait_for(self, step: int) -> None:
+        pass
+
+    def regrid(self, step: int) -> int:
+        return step
+
+
+class RealtimeClock:
+    """States at absolute deadlines t0 + k dt (no drift); the action answering state k is due
+    ``guard`` seconds before deadline k+1."""
+
+    realtime = True
+
+    def __init__(self, dt: float, guard: float) -> None:
+        self.dt, self.guard = dt, guard
+        self.t0 = time.monotonic() + 0.05
+
+    def deadline(self, step: int) -> float:
+        return self.t0 + step * self.dt
+
+    def action_limit(self, step: int) -> float:
+        return self.deadline(step + 1) - self.guard
+
+    def wait_for(self, step: int) -> None:
+        while (left := self.deadline(step) - time.monotonic()) > 0:
             time.sleep(min(left, 0.05))
 
-    sent_at = 0.0  # monotonic time the current state went out
+    def regrid(self, step: int) -> int:
+        """After parking: back on the grid, at the first deadline still ahead."""
+        return max(step, int((time.monotonic() - self.t0) / self.dt))
 
-    def publish_state(**kw) -> None:
-        nonlocal sent_at
-        sent_at = time.monotonic()
-        bus.publish("plant/state", step * dt, step=step, trial=trial, x=x.tolist(),
-                    deadline_misses=misses, **kw)
 
-    log.info("all peers alive: stepping (%s clock)", cfg.clock)
-    bus.publish("plant/trial", 0.0, kind="start", trial=trial)
-    if realtime:
-        sleep_until(deadline(0))
-    publish_state(trial_step=0)
-    trial_step, total = 0, 0.0
-    held = plant.safe_action()  # what a missed action repeats: the last applied one
-    in_a_row = 0  # consecutive missed actions
-    while not stop():
-        # -- the action that answers state `step` -------------------------------------------
-        act: Action | None = None
-        gone = False  # the explorer's liveliness token has gone
-        limit = deadline(step + 1) - guard if realtime else float("inf")
-        while act is None and not stop():
-            msg = actions.get(Action, cfg.run_id,
-                              timeout=max(0.0, min(POLL_S, limit - time.monotonic())))
-            if msg is not None and msg.step == step:
+class PlantLoop:
+    """The plant between two periods: its state, the step and trial counters, the action held
+    over a missed deadline, the trials' totals for the stop rule."""
+
+    def __init__(self, cfg: RunConfig, bus: Bus, actions: Inbox, live: Liveness, log) -> None:
+        self.cfg, self.bus, self.actions, self.live, self.log = cfg, bus, actions, live, log
+        self.plant = build_plant(cfg)
+        self.labelled = cfg.algorithm.labelled  # states carry [L, H] only for that family
+        self.step, self.trial, self.misses = 0, 0, 0
+        self.trial_step, self.total = 0, 0.0  # trial_step -1: no trial open
+        self.rewards: list[float] = []  # per finished trial, for the stop rule
+        self.lengths: list[int] = []
+        self.held = self.plant.safe_action()  # what a missed action repeats: the last applied
+        self.in_a_row = 0  # consecutive missed actions
+        self.sent_at = 0.0  # monotonic time the current state went out
+        self.x, _ = self.plant.reset(seed=derive_seeds(cfg.seed)["plant"])
+
+    def run(self, stop: StopFlag) -> None:
+        t_wait = time.monotonic() + 5.0  # the token the start-up query saw, on the subscriber too
+        while not self.live.is_alive("explorer") and time.monotonic() < t_wait and not stop():
+            time.sleep(POLL_S)
+        self.clock = (RealtimeClock(self.plant.dt, self.cfg.action_guard_ms / 1000.0)
+                      if self.cfg.clock == "realtime" else LockstepClock())
+        self.log.info("all peers alive: stepping (%s clock)", self.cfg.clock)
+        self.bus.publish("plant/trial", 0.0, kind="start", trial=self.trial)
+        self.clock.wait_for(0)
+        self.publish_state(trial_step=0)
+        while not stop():
+            act, latency, gone = self.await_action(stop)
+            if stop() or not self.period(act, latency, gone, stop):
+                break
+        if self.trial_step >= 0:  # interrupted with a trial open (maybe at its first state)
+            self.bus.publish("plant/trial", self.step * self.plant.dt, kind="end",
+                             trial=self.trial, steps=self.trial_step, total_reward=self.total,
+                             reason="stopped", deadline_misses=self.misses)
+        self.log.info("stopped after %d trials, %d steps, %d deadline misses", self.trial,
+                      self.step, self.misses)
+
+    def await_action(self, stop: StopFlag) -> tuple[Action | None, float | None, bool]:
+        """The action that answers state ``step`` (None: none in time), its latency, and
+        whether the explorer's liveliness token has gone."""
+        limit = self.clock.action_limit(self.step)
+        while not stop():
+            msg = self.actions.get(Action, self.cfg.run_id,
+                                   timeout=max(0.0, min(POLL_S, limit - time.monotonic())))
+            if msg is not None and msg.step == self.step:
                 u = np.asarray(msg.u, dtype=float)
-                if u.shape == (plant.action_dim,) and np.all(np.abs(u) <= plant.action_limit):
-                    act = msg
-                    latency = time.monotonic() - sent_at
-                    break
+                p = self.plant
+                if u.shape == (p.action_dim,) and np.all(np.abs(u) <= p.action_limit):
+                    return msg, time.monotonic() - self.sent_at, False
                 # Out of shape or of any plausible range (the reward's |u - F| term would
                 # carry it into the learner): rejected and counted; a valid answer may still
                 # come before the deadline.
-                actions.reject("action of wrong shape or out of range")
-            if not live.is_alive("explorer"):
-                gone = True
-                break
+                self.actions.reject("action of wrong shape or out of range")
+            if not self.live.is_alive("explorer"):
+                return None, None, True
             if time.monotonic() >= limit:
                 break
-        if stop():
-            break
+        return None, None, False
+
+    def period(self, act: Action | None, latency: float | None, gone: bool,
+               stop: StopFlag) -> bool:
+        """Apply the action over one period and publish the state it leads to; at a trial's
+        end, the next trial. False when the run is over."""
+        p, cfg = self.plant, self.cfg
         missed = act is None
-        if missed:
-            latency = None
-            u = held  # hold the previous period's action (as applied)
-        else:
-            u = np.asarray(act.u, dtype=float)
-        misses += missed
-        in_a_row = in_a_row + 1 if missed else 0
-        fault = gone or (realtime and in_a_row >= cfg.fault_misses)
+        u = self.held if missed else np.asarray(act.u, dtype=float)  # a miss holds the last
+        self.misses += missed
+        self.in_a_row = self.in_a_row + 1 if missed else 0
+        fault = gone or (self.clock.realtime and self.in_a_row >= cfg.fault_misses)
         if fault:
-            u = plant.safe_action()
-            log.warning("control fault at step %d (%s): safe action %s, trial %d ends",
-                        step, "explorer's token gone" if gone else f"{in_a_row} missed in a row",
-                        u.tolist(), trial)
-        res = plant.step(u)
-        held = np.asarray(res.info.get("applied", u), dtype=float)
-        label = label_of(res.info).tolist() if labelled else None
-        x = res.obs
-        step += 1
-        trial_step += 1
-        total += res.reward
-        if realtime:
-            sleep_until(deadline(step))
-        publish_state(trial_step=trial_step, reward=res.reward, terminal=res.terminated,
-                      truncated=res.truncated or fault, force=res.info.get("force"),
-                      label=label, answered_step=step - 1,
-                      action_missed=missed, action_latency=latency, fault=fault)
+            u = p.safe_action()
+            self.log.warning("control fault at step %d (%s): safe action %s, trial %d ends",
+                             self.step, "explorer's token gone" if gone
+                             else f"{self.in_a_row} missed in a row", u.tolist(), self.trial)
+        res = p.step(u)
+        self.held = np.asarray(res.info.get("applied", u), dtype=float)
+        self.x = res.obs
+        self.step += 1
+        self.trial_step += 1
+        self.total += res.reward
+        self.clock.wait_for(self.step)
+        self.publish_state(trial_step=self.trial_step, reward=res.reward,
+                           terminal=res.terminated, truncated=res.truncated or fault,
+                           force=res.info.get("force"),
+                           label=label_of(res.info).tolist() if self.labelled else None,
+                           answered_step=self.step - 1, action_missed=missed,
+                           action_latency=latency, fault=fault)
         if not (res.terminated or res.truncated or fault):
-            continue
-        reason = "fault" if fault else "unacceptable" if res.terminated else "timeout"
-        bus.publish("plant/trial", step * dt, kind="end", trial=trial, steps=trial_step,
-                    total_reward=total, deadline_misses=misses, reason=reason)
-        trial += 1
-        rewards.append(total)
-        lengths.append(trial_step)
-        if cfg.stop.reached(rewards, lengths):
-            trial_step = -1  # no trial open
-            break
-        if fault:  # parked under the safe action until the explorer is back
-            in_a_row = 0
-            while not stop() and not live.is_alive("explorer"):
+            return True
+        return self.end_trial("fault" if fault else "unacceptable" if res.terminated
+                              else "timeout", stop)
+
+    def end_trial(self, reason: str, stop: StopFlag) -> bool:
+        """Close the trial; after a fault, park under the safe action until the explorer is
+        back; then start the next trial. False when the run is over."""
+        self.bus.publish("plant/trial", self.step * self.plant.dt, kind="end", trial=self.trial,
+                         steps=self.trial_step, total_reward=self.total,
+                         deadline_misses=self.misses, reason=reason)
+        self.trial += 1
+        self.rewards.append(self.total)
+        self.lengths.append(self.trial_step)
+        self.trial_step = -1  # no trial open
+        if self.cfg.stop.reached(self.rewards, self.lengths):
+            return False
+        if reason == "fault":  # parked: no states published, the simulation waits
+            self.in_a_row = 0
+            while not stop() and not self.live.is_alive("explorer"):
                 time.sleep(POLL_S)
             if stop():
-                trial_step = -1
-                break
-            log.info("explorer alive: trial %d starts", trial)
-            if realtime:  # back on the grid: the first deadline still ahead
-                step = max(step, int((time.monotonic() - t0) / dt))
-        x, _ = plant.reset()
-        step += 1  # the reset takes a control period of its own
-        trial_step, total, in_a_row = 0, 0.0, 0  # misses in a row count within a trial
-        held = plant.safe_action()
-        bus.publish("plant/trial", step * dt, kind="start", trial=trial)
-        if realtime:
-            sleep_until(deadline(step))
-        publish_state(trial_step=0)
-    if trial_step >= 0:  # interrupted with a trial open (maybe at its first state): close it
-        bus.publish("plant/trial", step * dt, kind="end", trial=trial, steps=trial_step,
-                    total_reward=total, reason="stopped", deadline_misses=misses)
-    log.info("stopped after %d trials, %d steps, %d deadline misses", trial, step, misses)
+                return False
+            self.log.info("explorer alive: trial %d starts", self.trial)
+            self.step = self.clock.regrid(self.step)
+        self.x, _ = self.plant.reset()
+        self.step += 1  # the reset takes a control period of its own
+        self.trial_step, self.total, self.in_a_row = 0, 0.0, 0  # misses in a row: per trial
+        self.held = self.plant.safe_action()
+        self.bus.publish("plant/trial", self.step * self.plant.dt, kind="start", trial=self.trial)
+        self.clock.wait_for(self.step)
+        self.publish_state(trial_step=0)
+        return True
+
+    def publish_state(self, **fields) -> None:
+        self.sent_at = time.monotonic()
+        self.bus.publish("plant/state", self.step * self.plant.dt, step=self.step,
+                         trial=self.trial, x=self.x.tolist(), deadline_misses=self.misses,
+                         **fields)

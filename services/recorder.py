@@ -20,7 +20,7 @@ from irl.core.config import RunConfig
 from irl.core.seeding import derive_seeds
 from irl.messages import TOPICS, key, topic_of
 from irl.services.bus import Bus
-from irl.services.runtime import StopFlag, raise_priority, setup_logging
+from irl.services.process import StopFlag, raise_priority, setup_logging
 
 FLUSH_PERIOD_S = 0.5
 DRAIN_MAX_S = 2.0  # after the stop request, record what is still in flight for at most this

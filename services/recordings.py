@@ -95,12 +95,35 @@ def load(path: str | Path) -> Recording:
     return rec
 
 
-def check_recording(path: str | Path) -> Recording:
-    """The recording at ``path``, or a one-line error: missing, not an MCAP file, or not a
-    recording of an irl run."""
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # the first 8 bytes of every MCAP file
+
+
+def check_header(path: str | Path) -> Path:
+    """``path`` if it is a file that starts as an MCAP file does, else a one-line error. Cheap:
+    the commands that import torch before reading a recording call it first."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no such recording: {path}")
+    why = None
+    if not path.is_file():
+        why = "not a file"
+    else:
+        try:
+            with open(path, "rb") as f:
+                head = f.read(len(MCAP_MAGIC))
+        except OSError as e:  # unreadable (permissions, I/O)
+            head, why = None, e.strerror
+        if head is not None and head != MCAP_MAGIC:
+            why = "an empty file" if not head else "no MCAP header"
+    if why is not None:
+        raise RecordingError(f"{path} is not a readable MCAP recording: {why}")
+    return path
+
+
+def check_recording(path: str | Path) -> Recording:
+    """The recording at ``path``, or a one-line error: missing, not an MCAP file, or not a
+    recording of an irl run."""
+    path = check_header(path)
     try:
         rec = load(path)
     except Exception as e:

@@ -32,7 +32,7 @@ def _pid_of(service: str, tmp: Path) -> int | None:
             args = (p / "cmdline").read_bytes().decode(errors="replace").split("\0")
         except OSError:
             continue
-        if "service" in args and service in args and any(str(tmp) in a for a in args):
+        if "irl.services" in args and service in args and any(str(tmp) in a for a in args):
             return int(p.name)
     return None
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from irl.core.config import ConfigError, RunConfig
+from irl.core.config import ConfigError, RunConfig, error_line
 
 
 class StopFlag:
@@ -56,8 +56,10 @@ def load_run_config(path: str | Path) -> RunConfig:
         return RunConfig.model_validate_json(Path(path).read_text())
     except OSError as e:
         raise ConfigError(f"--config: cannot read {path}: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"--config {path}: not a config JSON (not UTF-8 text)") from None
     except ValidationError as e:
-        raise ConfigError(f"--config: {path} is not a run config: {e.errors()[0]['msg']}") from None
+        raise ConfigError(f"--config {path}: {error_line(e)}") from None
 
 
 def run_service(name: str, cfg: RunConfig) -> None:
