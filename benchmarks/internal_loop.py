@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from irl.core.algorithms import Transition, make_algorithm
-from irl.core.runner import build_plant
+from irl.core.plants import build_plant
 from irl.tools.profiles import build_config
 
 

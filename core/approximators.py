@@ -1,13 +1,13 @@
 """The two-layer arctan perceptrons of section 7.1, in torch.
 
 Hidden layer: arctan of an affine map; output layer: affine; every neuron has a bias.
-Hidden weights start from N(0, 1/d), d the input dimension (7.1 with SPEC-NOTES 13), output
+Hidden weights start from N(0, 1/d), d the input dimension (7.1 with spec-deviations 13), output
 weights at zero. All parameters live in one flat float64 vector (views give the layers), so an
 update is a single in-place add and the weights travel as one list.
 
 Gradients are written by hand: ``vjp`` back-propagates per-sample output directions and sums the
 parameter gradients over the batch, which is exactly "vector (4.18) backpropagated through the
-network" of section 4.5. tests/test_approximators.py checks it against autograd and finite
+network" of section 4.5. tests/test_core_math.py checks it against autograd and finite
 differences. ``input_vjp`` back-propagates to the input instead (the Adaptive Critic Designs'
 dQ/du, Tables 7.5 and 7.6; tests/test_hdp.py).
 """

@@ -5,7 +5,7 @@ theta(x; w_theta) (21 numbers ``[k_c, K_p, K_v]``) is the right-hand side of (7.
     theta = w(x) [k_c^B, K_p^B, K_v^B] + (1 - w(x)) [0, K_p^S, K_v^S],
     w = 0.5 (1 - sin(pi y_3 / divisor)),  y_3 = cos alpha_1 + cos alpha_2 + cos alpha_3,
 
-with divisor 6 (SPEC-NOTES 7; printed 3). The 39 parameters w_theta, one flat float64 vector:
+with divisor 6 (spec-deviations 7; printed 3). The 39 parameters w_theta, one flat float64 vector:
 ``[k_c^B (3), K_p^B (9), K_v^B (9), K_p^S (9), K_v^S (9)]`` (matrices row-major; k_c^S = 0).
 Initial values (7.3.1): K_v^B = K_v^S = 50 I, the rest 0.
 
@@ -23,9 +23,7 @@ import math
 import numpy as np
 import torch
 
-from irl.core.approximators import FlatParams
-
-DTYPE = torch.float64
+from irl.core.approximators import DTYPE, FlatParams
 
 
 class BlendPDPolicy(FlatParams):

@@ -11,7 +11,8 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-DTYPE = torch.float64
+from irl.core.approximators import DTYPE
+
 KINDS = ("normal", "lognormal", "finite", "ordered")
 
 

@@ -6,7 +6,7 @@ H (6.20): the observations ``[alpha (3), alpha_dot (3)]`` at the same instants (
 
 The PD law (7.2) is linear in the action ``u = [k_c, K_p, K_v]`` (core/plants/weightlifting.py):
 ``tau*(delta_a) = J_a u``, with ``J_a u = k_c - K_p alpha_a - K_v alpha_dot_a``. For
-``u ~ N(theta, sigma^2 I)`` the label is therefore normal (SPEC-NOTES 9):
+``u ~ N(theta, sigma^2 I)`` the label is therefore normal (spec-deviations 9):
 
     phi^L(L; H, theta) = N(L; J theta, sigma^2 J J^T),   J J^T = M (x) I_3,
     M_ab = z_a . z_b,   z_a = [1, alpha_a, alpha_dot_a]  (a Gram matrix of 7-vectors).
@@ -28,7 +28,6 @@ import math
 import numpy as np
 import torch
 
-DTYPE = torch.float64
 THETA_DIM = 21  # [k_c (3), K_p (9, row-major), K_v (9, row-major)], section 7.3.1
 STATE_DIM = 6  # [alpha (3), alpha_dot (3)]
 TORQUE_DIM = 3

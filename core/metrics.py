@@ -1,4 +1,4 @@
-"""Learning-curve figures of chapter 7, step-weighted as SPEC-NOTES item 14 defines them."""
+"""Learning-curve figures of chapter 7, step-weighted as spec-deviations 14 defines them."""
 
 from __future__ import annotations
 

@@ -15,8 +15,8 @@ from irl.tools.profiles import build_config
 def _weights(tmp_path, variance: float = 0.003):
     """A MIMO weights file as irl train writes it (random actor), and a policy with that actor."""
     cfg = build_config("mimo-irawc", {"seed": 4, "distribution.variance": variance})
+    from irl.core.plants import build_plant
     from irl.core.policy import make_policy
-    from irl.core.runner import build_plant
 
     policy = make_policy(cfg, build_plant(cfg))
     w = np.random.default_rng(1).normal(0, 0.3, policy.actor.n_params)

@@ -20,7 +20,7 @@ def test_irawc_late_trials_earn_clearly_more_than_first_ones():
           f"{res.max_abs_theta:.2f}, outside [-10, 10] on {100 * outside:.1f} % of steps")
     assert late > first + 0.8
     assert late > 0.5
-    # G of (7.1), placed as SPEC-NOTES 3 reads it, acts on the sampled state's theta only; the
+    # G of (7.1), placed as spec-deviations 3 reads it, acts on the sampled state's theta only; the
     # network carries theta of other states a little past the box, and G pulls it back.
     # (Placed as printed, theta diverges to ~1e19 within 300 trials.) Measured on this run:
     # max |theta| 15.3. The bound below is what "bounded" means here: no runaway.

@@ -124,7 +124,7 @@ def reference_run(params: MIMOParams, seed: int, trials: int):
 def test_reference_statistics():
     """xi_{t,j} ~ U(0, 2) independently (B.3): mean 1, variance 1/3, range [0, 2]."""
     ks, _, k0s = reference_run(MIMOParams(), seed=11, trials=50)
-    assert np.all(k0s == 0.0)  # our k_{0,j} (SPEC-NOTES 10)
+    assert np.all(k0s == 0.0)  # our k_{0,j} (spec-deviations 10)
     xi = np.diff(ks, axis=1).reshape(-1, 2)  # 10 050 pairs
     n = len(xi)
     # Standard errors: sqrt(1/3 / n) ~ 0.0058 for the mean, ~0.003 for the variance.

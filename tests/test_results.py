@@ -1,4 +1,4 @@
-"""The results harness's summary figures (services/results.py)."""
+"""The results harness's summary figures (tools/results.py)."""
 
 from __future__ import annotations
 

@@ -192,7 +192,7 @@ def test_blend_by_hand():
     np.testing.assert_allclose(blend_theta(params, top), np.r_[0, 0, 0, params[21:]])
     half = 0.5 * params[:21] + 0.5 * np.r_[0, 0, 0, params[21:]]
     np.testing.assert_allclose(blend_theta(params, side), half)
-    # SPEC-NOTES 7: with the printed divisor 3 both ends would weigh 0.5.
+    # spec-deviations 7: with the printed divisor 3 both ends would weigh 0.5.
     assert blend_weight(bottom, 3.0) == pytest.approx(0.5)
     assert blend_weight(top, 3.0) == pytest.approx(0.5)
 

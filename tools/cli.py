@@ -10,7 +10,7 @@ from pathlib import Path
 
 from irl.core.config import ConfigError
 from irl.messages import SERVICES
-from irl.services.recordings import RecordingError
+from irl.services.recordings import RecordingError, check_header
 from irl.services.store import CheckpointError
 from irl.tools.profiles import CLEAR, DEFAULT_PROFILE, build_config, config_from, parse_set
 
@@ -142,16 +142,19 @@ def parser() -> argparse.ArgumentParser:
 
 def _launch(a: argparse.Namespace) -> None:
     """``irl launch``: the four processes; then the recording's learning curve beside it."""
+    if a.resume:
+        check_header(a.resume)  # a bad FILE fails at once, before torch is imported
     from irl.services.launcher import launch
 
     o = _run_overrides(a)
     if a.resume:  # a new run continuing a recording: its config, with the flags applied
-        from irl.services.restore import recording_config
+        from irl.services.restore import check_resumable, recording_config
 
         src, _ = recording_config(a.resume)
         o["run_id"] = a.run_id or f"{src.run_id[:44]}-r{time.strftime('%Y%m%d-%H%M%S')}"
         o["persist.resume"] = str(Path(a.resume).resolve())
         cfg = config_from(src.model_dump(mode="json"), o)
+        check_resumable(a.resume, cfg)  # a state this run cannot take: one line, nothing started
     else:
         o["run_id"] = a.run_id or \
             f"{build_config(a.profile, o).run_id}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -171,6 +174,7 @@ def _launch(a: argparse.Namespace) -> None:
 
 
 def _learn(a: argparse.Namespace) -> None:
+    check_header(a.file)  # a bad FILE fails at once, before torch is imported
     from irl.tools.learn import learn, write_weights
 
     res = learn(a.file, a.extra_updates)
@@ -224,7 +228,7 @@ def _replay(a: argparse.Namespace) -> None:
 
 
 def _service(a: argparse.Namespace) -> None:
-    from irl.services.runtime import load_run_config, run_service
+    from irl.services.process import load_run_config, run_service
 
     if a.config is not None:
         cfg = load_run_config(a.config)

@@ -16,7 +16,13 @@ from irl.core.config import RunConfig
 from irl.core.metrics import step_weighted_curve, trials_to_threshold
 from irl.messages import topic_of
 from irl.services.bus import Bus
-from irl.services.recordings import Recording, RecordingError, check_recording, raw_messages
+from irl.services.recordings import (
+    Recording,
+    RecordingError,
+    check_header,
+    check_recording,
+    raw_messages,
+)
 from irl.tools.thesis import threshold
 
 
@@ -73,13 +79,14 @@ def recover(path: str | Path, out: str | Path | None = None) -> Recovered:
     from mcap.stream_reader import StreamReader
     from mcap.writer import CompressionType, Writer
 
-    path = Path(path)
+    path = check_header(path)  # missing, empty or not MCAP: one line, and no output file
     out = Path(out) if out else path.with_name(path.name.removesuffix(".mcap") + ".recovered.mcap")
     if out.resolve() == path.resolve():
         raise RecordingError("recover: the output must differ from the input")
     schemas: dict[int, int] = {}
     channels: dict[int, int] = {}
     pending: dict[int, Channel] = {}  # channels whose schema has not appeared (yet)
+    topics: list[str] = []
     n = {"messages": 0, "metadata": 0, "attachments": 0}
     complete = False
     with open(path, "rb") as f, open(out, "wb") as g:
@@ -93,6 +100,7 @@ def recover(path: str | Path, out: str | Path | None = None) -> Recovered:
             return w
 
         def add_channel(c: Channel) -> None:
+            topics.append(c.topic)
             sid = schemas.get(c.schema_id, 0) if c.schema_id else 0
             channels[c.id] = writer().register_channel(
                 topic=c.topic, message_encoding=c.message_encoding, schema_id=sid,
@@ -132,8 +140,13 @@ def recover(path: str | Path, out: str | Path | None = None) -> Recovered:
                     break
         except Exception:  # the torn tail of an unfinished file: everything before it is kept
             pass
-        if w is None:
-            raise RecordingError(f"{path}: not an MCAP file (no intact header)")
+        why = ("not an MCAP file (no intact header)" if w is None
+               else None if any(topic_of(t) for t in topics)
+               else "not a recording of an irl run (no irl topics)")
+        if why is not None:  # no output is left behind
+            g.close()
+            out.unlink(missing_ok=True)
+            raise RecordingError(f"{path}: {why}")
         # The summary section repeats metadata and summary records of the data section;
         # the data section's records came first, so nothing was lost by stopping at Footer.
         w.finish()
@@ -156,7 +169,7 @@ def publish(path: str | Path, *, speed: float = 1.0, run_id: str | None = None,
     rec = check_recording(path)
     if speed < 0:
         raise RecordingError("--speed must be >= 0")
-    cfg = RunConfig.model_validate(rec.config)
+    cfg = RunConfig.from_recorded(rec.config)
     data = cfg.model_dump(mode="json")
     data["run_id"] = run_id or cfg.run_id
     if base_port is not None:

@@ -9,23 +9,41 @@ of one algorithm are drawn together: the mean learning curve of the seeds with a
 
 from __future__ import annotations
 
-import json
 import math
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
+from irl.core.config import MINIBATCH_DEFAULT, ConfigError
 from irl.core.metrics import step_weighted_average, step_weighted_curve, trials_to_threshold
+from irl.tools.files import not_of_kind, read_json
 from irl.tools.plots import save_figure
+from irl.tools.thesis import FIGURES, ylim
+from irl.tools.thesis import threshold as thesis_threshold
+
+RUN_JSON = "an `irl train` run JSON"
 
 
 def load_run(path: Path) -> dict:
-    d = json.loads(path.read_text())
-    cols = d["columns"]
-    rows = d["trials"]
-    col = {c: [r[i] for r in rows] for i, c in enumerate(cols)}
-    return {"path": path, "config": d["config"], **col}
+    """A run's config and its trials by column; ConfigError (one line) for a file that is not
+    a run JSON of ``irl train``."""
+    d = read_json(path, RUN_JSON)
+    try:
+        cols, rows, cfg = d["columns"], d["trials"], d["config"]
+        col = {c: [r[i] for r in rows] for i, c in enumerate(cols)}
+        for k in ("steps", "total_reward", "terminal"):
+            if k not in col:
+                raise KeyError(f"column {k!r}")
+        plant = cfg["plant"]["name"]
+        _ = cfg["algorithm"]["name"], cfg["seed"]
+    except (KeyError, TypeError, IndexError) as e:
+        raise not_of_kind(path, RUN_JSON, e) from None
+    if plant not in FIGURES:
+        raise ConfigError(f"{path}: unknown plant {plant!r}")
+    if not rows:
+        raise ConfigError(f"{path}: a run without trials")
+    return {"path": path, "config": cfg, **col}
 
 
 def run_row(run: dict, threshold: float, late=(200, 300)) -> dict:
@@ -51,27 +69,10 @@ def run_row(run: dict, threshold: float, late=(200, 300)) -> dict:
     return out
 
 
-# Per plant: the threshold of chapter 7, the thesis's trials to it (means of 10 runs: 7.2.3,
-# 7.3.3, 7.4.3), the plot's range.
-PLANTS = {
-    "cartpole": {"title": "Cart-Pole Swing-Up", "threshold": 0.75, "ylim": (-1.5, 1.1),
-                 "thesis": {"rawc": 2000, "rawc_lambda": 1500, "sirawc": 750,
-                            "sirawc_lambda": 650, "irawc": 120, "irawc_lambda": 80}},
-    "weightlifting": {"title": "Robot Weightlifting", "threshold": 7.5, "ylim": (-10.0, 10.5),
-                      "thesis": {"rawc": 2300, "irawc": 700, "sirawc": 1200, "ilrawc": 230,
-                                 "ilrawc_lambda": 170}},
-    "mimo": {"title": "Narendra's MIMO", "threshold": -0.115, "ylim": (-2.0, 0.0),
-             "thesis": {"irawc": 200, "sirawc": 4000, "rawc": "> 10000"},
-             # 7.4.3's second level: RAWC's average when stopped at trial 10 000.
-             "thesis_at": {-0.129: {"irawc": 150, "sirawc": 2000, "rawc": 10000}}},
-}
-THESIS_CARTPOLE = PLANTS["cartpole"]["thesis"]
-
-
 def plant_of(runs: list[dict]) -> str:
     names = {r["config"]["plant"]["name"] for r in runs}
     if len(names) != 1:
-        raise ValueError(f"one plant per report, got {sorted(names)}")
+        raise ConfigError(f"one plant per report, got {sorted(names)}")
     return names.pop()
 
 
@@ -101,7 +102,7 @@ def censored_median(rs: list[dict]) -> str:
 def summary_table(rows: list[dict], plant: str = "cartpole",
                   threshold: float | None = None) -> list[str]:
     """Per algorithm: median and range over seeds of trials-to-threshold, beside the thesis."""
-    spec = PLANTS[plant]
+    spec = FIGURES[plant]
     threshold = spec["threshold"] if threshold is None else threshold
     by: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
@@ -150,7 +151,7 @@ def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float,
                         color=line.get_color())
     ax.axhline(threshold, ls="--", color="k", lw=1, label=f"threshold {threshold}")
     ax.set(xlabel="trial", ylabel=f"average reinforcement (step-weighted, {window} trials)",
-           ylim=PLANTS[plant]["ylim"], title=f"{PLANTS[plant]['title']}, lockstep")
+           ylim=ylim(plant), title=f"{FIGURES[plant]['title']}, lockstep")
     if max(len(r["steps"]) for rs in groups.values() for r in rs) > 1000:
         ax.set_xscale("log")
     return save_figure(fig, ax, out)
@@ -163,7 +164,7 @@ def report(paths: list[str], out: str | None, threshold: float | None = None,
     only (the tables' thresholds are always over 10 trials)."""
     runs = [load_run(Path(p)) for p in paths]
     plant = plant_of(runs)
-    threshold = PLANTS[plant]["threshold"] if threshold is None else threshold
+    threshold = thesis_threshold(plant) if threshold is None else threshold
     if first is not None:
         for run in runs:
             for k in ("steps", "total_reward", "terminal", "wall_s", "x0"):
@@ -209,8 +210,9 @@ def _variance(run: dict):
 
 
 def _variant(run: dict, with_variance: bool = False) -> str:
-    mb = run["config"]["algorithm"].get("minibatch", 32)
-    tags = [] if run["config"]["algorithm"]["name"] == "rawc" or mb == 32 else [f"minibatch {mb}"]
+    mb = run["config"]["algorithm"].get("minibatch", MINIBATCH_DEFAULT)
+    plain = run["config"]["algorithm"]["name"] == "rawc" or mb == MINIBATCH_DEFAULT
+    tags = [] if plain else [f"minibatch {mb}"]
     if with_variance:
         tags.append(f"variance {_variance(run):g}")
     return f" ({', '.join(tags)})" if tags else ""
