@@ -119,6 +119,8 @@ class DistributionConfig(_Strict):
         return {p: getattr(self, p) for p in _DIST_PARAMS[self.kind]}
 
 
+# The algorithms with a compiled internal loop (core/kernels); the others run on torch only.
+NUMBA_ALGORITHMS: frozenset[str] = frozenset()
 MINIBATCH_DEFAULT = 32  # sample gradients per evaluation point of the internal loop
 
 
@@ -133,6 +135,17 @@ class _AlgorithmBase(_Strict):
     beta_critic: float = Field(
         1e-3, gt=0, description="beta^V, step per sample (AD-HDP: beta^Q, Table 7.8)"
     )
+    backend: Literal["torch", "numba"] = Field(
+        "torch", description="the learner's arithmetic: 'numba', compiled kernels "
+        "(core/kernels), or 'torch', the readable reference they are tested equal to"
+    )
+
+    @model_validator(mode="after")
+    def _has_kernel(self) -> _AlgorithmBase:
+        if self.backend == "numba" and self.name not in NUMBA_ALGORITHMS:
+            raise ValueError(f"algorithm {self.name!r} has no numba kernel yet; "
+                             "use backend = 'torch'")
+        return self
 
     @property
     def theta_box(self) -> tuple[float, float] | None:
@@ -357,7 +370,8 @@ class SuperviseConfig(_Strict):
         return self.enabled if self.enabled is not None else clock == "realtime"
 
 
-CONFIG_VERSION = 2  # 2: one model per algorithm and per plant (the tagged unions above)
+# 2: one model per algorithm and per plant (the tagged unions above); 3: algorithm.backend
+CONFIG_VERSION = 3
 
 
 class RunConfig(_Strict):
@@ -410,7 +424,9 @@ class RunConfig(_Strict):
             if (model := ALGORITHM_CONFIGS.get(algo["name"])) is not None:
                 algo = {k: v for k, v in algo.items() if k in model.model_fields}
             data["algorithm"] = algo
-            data["config_version"] = CONFIG_VERSION
+        if data.get("config_version", 1) < 3:  # recorded before backends: torch's arithmetic
+            data["algorithm"] = {"backend": "torch", **data.get("algorithm", {})}
+        data["config_version"] = CONFIG_VERSION
         return cls.model_validate(data)
 
     @model_validator(mode="after")

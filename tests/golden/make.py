@@ -34,7 +34,8 @@ def hashes(profile: str) -> dict[str, str]:
     from irl.core.runner import run_lockstep
     from irl.tools.profiles import build_config
 
-    cfg = build_config(profile, {"seed": 1})
+    # The reference path: compiled backends are tested against it (tests/test_kernels*.py).
+    cfg = build_config(profile, {"seed": 1, "algorithm.backend": "torch"})
     res = run_lockstep(cfg, keep_transitions=True, max_steps=STEPS)
     fields = []
     for tr in res.transitions:
