@@ -44,4 +44,5 @@ def test_ctrl_c_stops_cleanly_and_leaves_nothing_behind(tmp_path):
     assert _processes_mentioning(str(tmp_path)) == []
     rec = recordings.load(tmp_path / "sigint1.mcap")
     assert len(rec.trials) >= 5 and rec.trials[-1].reason == "stopped"
+    assert (tmp_path / "sigint1.png").exists()  # the CLI plots the launcher's recording
     assert (tmp_path / "sigint1.png").exists()
