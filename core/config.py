@@ -120,7 +120,10 @@ class DistributionConfig(_Strict):
 
 
 # The algorithms with a compiled internal loop (core/kernels); the others run on torch only.
-NUMBA_ALGORITHMS: frozenset[str] = frozenset()
+NUMBA_ALGORITHMS: frozenset[str] = frozenset({
+    "rawc", "rawc_lambda", "adhdp", "olmhdp", "irawc_lambda", "sirawc_lambda", "irawc", "sirawc",
+    "ilrawc", "silrawc",
+})
 MINIBATCH_DEFAULT = 32  # sample gradients per evaluation point of the internal loop
 
 
@@ -175,12 +178,14 @@ class RAWCConfig(_AlgorithmBase):
     """RAWC, Table 4.1."""
 
     name: Literal["rawc"] = "rawc"
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_onestep.py
 
 
 class RAWCLambdaConfig(_AlgorithmBase):
     """RAWC(lambda), Table 4.2."""
 
     name: Literal["rawc_lambda"] = "rawc_lambda"
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_onestep.py
     lam: float = Field(
         0.5, ge=0, le=1, description="lambda of RAWC(lambda)'s traces (Table 4.2); 7.1: 0.5"
     )
@@ -190,6 +195,7 @@ class IRAWCConfig(_Bounded):
     """IRAWC, Table 7.2: the intensive internal loop over the whole database."""
 
     name: Literal["irawc"] = "irawc"
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_irawc.py
     n_inf: int = Field(1000, ge=0, description="max absolute intensity of the internal loop")
     n1: float = Field(0.25, ge=0, description="max intensity relative to #D")
     rho_b: float = Field(5.0, gt=0, description="upper bound b of rho (7.1.2)")
@@ -217,18 +223,21 @@ class SIRAWCConfig(_SemiIntensive, IRAWCConfig):
     """SIRAWC, Table 6.1 / 7.1.3: IRAWC on the n2 most recent events."""
 
     name: Literal["sirawc"] = "sirawc"
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_irawc.py
 
 
 class IRAWCLambdaConfig(_Lambda, IRAWCConfig):
     """IRAWC(lambda), 6.1-6.2 / 7.1.3."""
 
     name: Literal["irawc_lambda"] = "irawc_lambda"
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_irawc_lambda.py
 
 
 class SIRAWCLambdaConfig(_SemiIntensive, _Lambda, IRAWCConfig):
     """SIRAWC(lambda), 6.3 / 7.1.3."""
 
     name: Literal["sirawc_lambda"] = "sirawc_lambda"
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_irawc_lambda.py
 
 
 class ILRAWCConfig(IRAWCConfig):
@@ -236,6 +245,7 @@ class ILRAWCConfig(IRAWCConfig):
 
     labelled: ClassVar[bool] = True
     name: Literal["ilrawc"] = "ilrawc"
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_irawc.py
 
 
 class ILRAWCLambdaConfig(IRAWCLambdaConfig):
@@ -243,6 +253,7 @@ class ILRAWCLambdaConfig(IRAWCLambdaConfig):
 
     labelled: ClassVar[bool] = True
     name: Literal["ilrawc_lambda"] = "ilrawc_lambda"
+    backend: Literal["torch", "numba"] = "torch"  # phi^L of 6.4 has no kernel (not inherited)
 
 
 class SILRAWCConfig(SIRAWCConfig):
@@ -250,6 +261,7 @@ class SILRAWCConfig(SIRAWCConfig):
 
     labelled: ClassVar[bool] = True
     name: Literal["silrawc"] = "silrawc"
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_irawc.py
 
 
 class SILRAWCLambdaConfig(SIRAWCLambdaConfig):
@@ -257,6 +269,7 @@ class SILRAWCLambdaConfig(SIRAWCLambdaConfig):
 
     labelled: ClassVar[bool] = True
     name: Literal["silrawc_lambda"] = "silrawc_lambda"
+    backend: Literal["torch", "numba"] = "torch"  # phi^L of 6.4 has no kernel (not inherited)
 
 
 class _ACD(_Bounded):
@@ -269,12 +282,14 @@ class ADHDPConfig(_ACD):
     """Randomized AD-HDP, Table 7.5."""
 
     name: Literal["adhdp"] = "adhdp"
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_onestep.py
 
 
 class OLMHDPConfig(_ACD):
     """On-Line Modeling HDP, Table 7.6, with its model networks R~ (2.4) and S~ (2.5)."""
 
     name: Literal["olmhdp"] = "olmhdp"
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_onestep.py
     hidden_r: int = Field(40, ge=1, description="M^R of R~ (2.4); Table 7.8: 40")
     hidden_s: int = Field(40, ge=1, description="M^S of S~ (2.5); Table 7.8: 40")
     beta_r: float = Field(0.01, gt=0, description="beta^R of R~; Table 7.8: 0.01")

@@ -15,9 +15,10 @@ import numpy as np
 
 from irl.core.algorithms import Algorithm, Transition, make_algorithm
 from irl.core.config import RunConfig
+from irl.core.kernels.onestep import OneStepKernel
 from irl.core.plants import build_plant
 from irl.core.plants.base import label_of
-from irl.core.policy import make_policy
+from irl.core.policy import CompiledPolicy, make_policy
 from irl.core.seeding import derive_seeds
 from irl.core.transitions import TransitionBuilder
 
@@ -55,7 +56,14 @@ def run_lockstep(
     seeds = derive_seeds(cfg.seed)
     plant = build_plant(cfg)
     algo = make_algorithm(cfg, plant, seeds["learner"])
-    policy = make_policy(cfg, plant)
+    # The policy acts with the learner's actor itself: at every action it holds the weights
+    # the explorer would have been sent (the learner's after the previous step's updates).
+    policy = make_policy(cfg, plant, actor=algo.actor)
+    kernel = getattr(algo, "kernel", None)
+    if isinstance(policy, CompiledPolicy) and isinstance(kernel, OneStepKernel):
+        # The learner remembers the features of the last states it saw, and the policy's x_t
+        # is its last x_{t+1}: sharing the memory computes each state's features once.
+        policy.features = kernel.features
     build = TransitionBuilder(cfg, plant)
     box = cfg.algorithm.theta_box  # G's box of theta, where the algorithm has one
     rng = np.random.default_rng(seeds["explorer"])
@@ -69,16 +77,15 @@ def run_lockstep(
             x, _ = plant.reset()
         total, n, x0 = 0.0, 0, tuple(float(v) for v in x)
         while True:
-            policy.actor.set_flat(algo.actor.get_flat())
             dec = policy.act(x, rng)
-            out.max_abs_theta = max(out.max_abs_theta, float(np.max(np.abs(dec.theta))))
+            theta = dec.theta.tolist()  # a few numbers: Python's max and compares beat numpy's
+            out.max_abs_theta = max(out.max_abs_theta, max(map(abs, theta)))
             if box is not None:
-                out.steps_theta_outside += bool(np.any(dec.theta < box[0]) or
-                                                np.any(dec.theta > box[1]))
+                out.steps_theta_outside += any(v < box[0] or v > box[1] for v in theta)
             res = plant.step(dec.u)
             label = label_of(res.info) if build.labelled else None  # 6.4: [L_t, H_t]
-            five = build.five(policy, x, dec, res.reward, res.obs, res.terminated, trial, label)
-            tr = build.transition(five)
+            # transition(five(...)), as the explorer and learner build it, in one go
+            tr = build.step(policy, x, dec, res.reward, res.obs, res.terminated, trial, label)
             algo.update(algo.observe(tr))  # the step's whole intensity, in one call
             if keep_transitions:
                 out.transitions.append(tr)

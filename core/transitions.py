@@ -9,7 +9,8 @@ and for the labelled family (6.4) the label [L_t, H_t] with ln phi^L_t go along.
 anything with those attributes) into the ``Transition`` the algorithm's database takes — the
 labelled family stores [L, H] and ln phi^L in place of u and ln phi — or None when a field has
 the wrong shape. The in-process runner, the explorer, the learner and ``irl learn`` all build
-through here, so the four agree by construction.
+through here, so the four agree by construction. ``TransitionBuilder.step`` is
+``transition(five(...))`` in one go, without the message's lists (the runner's per-step path).
 """
 
 from __future__ import annotations
@@ -69,6 +70,21 @@ class TransitionBuilder:
             lh = lh.tolist()
         return Five(np.asarray(x, dtype=np.float64).tolist(), dec.u.tolist(), r,
                     x_next.tolist(), dec.logphi, bool(terminal), int(trial), lh, lp)
+
+    def step(self, policy: Policy, x, dec: Decision, reward: float, x_next, terminal: bool,
+             trial: int, label=None) -> Transition:
+        """``transition(five(...))`` of a step whose fields have the plant's shapes (the
+        in-process runner's): the same numbers (the lists of a five hold the arrays' float64
+        values), in fresh arrays as there, without the round trip through lists."""
+        x_next = np.array(x_next, dtype=np.float64)
+        r = policy.learning_reward(reward, x_next)
+        x = np.array(x, dtype=np.float64)
+        if not self.labelled:
+            return Transition(x, np.array(dec.u, dtype=np.float64), r, x_next, dec.logphi,
+                              bool(terminal), int(trial))
+        lh, lp = self.label_phi.stored(label, dec.theta)
+        return Transition(x, np.array(lh, dtype=np.float64), r, x_next, lp, bool(terminal),
+                          int(trial))
 
     def transition(self, f) -> Transition | None:
         """The five the algorithm stores, or None if a field has the wrong shape."""

@@ -46,7 +46,9 @@ def test_rawc_lambda_with_lambda_0_is_rawc_bit_for_bit():
 
 
 def _algo_with_random_weights(lam: float = 0.5) -> RAWCLambda:
-    cfg = _cfg("rawc_lambda", lam=lam, beta_actor=3e-3, beta_critic=3e-3)
+    # The torch reference: its traces are checked bit for bit against its own gradients (the
+    # compiled steps equal these to ~1e-15, tests/test_kernels_onestep.py).
+    cfg = _cfg("rawc_lambda", lam=lam, beta_actor=3e-3, beta_critic=3e-3, backend="torch")
     algo = RAWCLambda(cfg, CartPoleSwingUp(), seed=0)
     rng = np.random.default_rng(5)
     for net in (algo.actor, algo.critic):  # output layers away from 0: every gradient non-zero

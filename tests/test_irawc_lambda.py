@@ -227,7 +227,7 @@ def test_mean_of_sequential_q_hat_is_the_batch_q_star(ups_max):
 
 
 def test_lambda_max_0_is_irawc_bit_for_bit():
-    kw = dict(n_inf=100, seed=3)
+    kw = dict(n_inf=100, seed=3, backend="torch")  # both reference paths
     a = run_lockstep(_cfg("irawc", **kw), max_steps=150).algorithm
     b = run_lockstep(_cfg("irawc_lambda", lambda_max=0.0, **kw), max_steps=150).algorithm
     assert isinstance(a, IRAWC) and isinstance(b, IRAWCLambda)

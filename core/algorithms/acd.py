@@ -35,7 +35,14 @@ class OneStepACD(OneStepAlgorithm):
             )
         super().__init__(cfg, plant, seed)
 
+    # backend "numba": the subclass's steps compiled (core/kernels/onestep.py), set by it once
+    # its networks are built; ``step_compiled`` calls it.
+    kernel = None
+
     def learn(self, tr: Transition) -> None:
+        if self.kernel is not None:
+            self.step_compiled(tr)
+            return
         f = self.plant.features(np.stack([tr.x, tr.x_next]).astype(np.float64))
         X = torch.as_tensor(f, dtype=DTYPE)
         u = torch.as_tensor(np.asarray(tr.u, dtype=np.float64).reshape(1, -1))
@@ -45,6 +52,10 @@ class OneStepACD(OneStepAlgorithm):
     def step(self, X: torch.Tensor, u: torch.Tensor, r: float, Xn: torch.Tensor,
              terminal: bool) -> None:
         """The table's steps for one transition: features X, Xn (1, d), action u (1, m)."""
+
+    @abstractmethod
+    def step_compiled(self, tr: Transition) -> None:
+        """``step`` for one transition by ``self.kernel``, with the same statistics."""
 
     def with_action(self, X: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """The input [f(x), u / action_scale] of a network of (x, u)."""

@@ -28,12 +28,25 @@ import numpy as np
 import torch
 
 from irl.core.algorithms.acd import OneStepACD
+from irl.core.algorithms.base import Transition
 from irl.core.algorithms.estimators import bound_G
 from irl.core.approximators import DTYPE, ArctanMLP
+from irl.core.config import RunConfig
+from irl.core.kernels import onestep
+from irl.core.plants import Plant
 
 
 class ADHDP(OneStepACD):
     name = "adhdp"
+
+    def __init__(self, cfg: RunConfig, plant: Plant, seed: int) -> None:
+        super().__init__(cfg, plant, seed)
+        if self.a.backend == "numba":  # steps 3-4 compiled, tested equal to ``step`` below
+            self.kernel = onestep.ADHDPKernel(self)
+
+    def step_compiled(self, tr: Transition) -> None:
+        d, clipped = self.kernel.learn(tr)  # core/kernels/onestep.adhdp_learn
+        self.step_stats.add(1, abs(d), 1.0, clipped)
 
     def make_critic(self) -> ArctanMLP:
         """The critic Q(x, u; w_Q) of Table 7.5, in place of the base class's V(x): AD-HDP has

@@ -19,6 +19,13 @@ The drawn events travel as a ``Samples`` (X, u, ln phi_t, and what step 4(a) rea
 per internal-loop call by ``_samples`` and sliced into minibatches. IRAWC(lambda)
 (irawc_lambda.py) changes step 4(a) only, through ``_samples`` (its ``LambdaSamples``) and
 ``_td``.
+
+``algorithm.backend = "numba"``: the same internal loop in one compiled call per ``update``
+(core/kernels/irawc.py, steps (a)-(c) as above, tested equal in tests/test_kernels_irawc.py):
+the draws, ``_samples`` and the statistics stay here; ``_update_numba`` is the one method a
+subclass with another step 4(a) overrides. The kernels take an ArctanMLP actor or the lift's PD
+blend (7.3.1), with phi = N(theta, C) or the labelled family's phi^L (6.4): anything else with
+backend numba is an error at construction (``_check_numba``), never a silent fall back to torch.
 """
 
 from __future__ import annotations
@@ -34,7 +41,9 @@ import torch
 from irl.core.algorithms.base import Algorithm, Transition
 from irl.core.algorithms.estimators import bound_G, one_step_td, rho_and_grad_coef
 from irl.core.approximators import DTYPE
+from irl.core.config import ConfigError
 from irl.core.database import TransitionDatabase
+from irl.core.kernels import irawc as kernel
 from irl.core.state import Stateful
 
 
@@ -102,6 +111,18 @@ class IRAWC(Algorithm):
         self.db = self._database()
         self.shuffle = Reshuffler(self.rng)
         self._carry = 0.0  # fractional part of n1 #D carried to the next step
+        if self.a.backend == "numba":
+            self._check_numba()  # after _database: the labelled family swaps phi there
+
+    def _check_numba(self) -> None:
+        """The compiled internal loops (core/kernels/irawc.py) run an ArctanMLP actor or the
+        lift's PD blend with phi = N(theta, C) or phi^L: anything else is an error here, not a
+        silent torch run."""
+        if not kernel.fits(self.actor, self.dist):
+            raise ConfigError(
+                f"config field algorithm.backend: {self.name!r} has no numba kernel for a "
+                f"{type(self.actor).__name__} actor with {type(self.dist).__name__} (it takes "
+                "an ArctanMLP or the PD blend with N(theta, C) or phi^L); use backend = 'torch'")
 
     def _database(self) -> TransitionDatabase:
         """D of Table 7.2 step 3: every five, kept for good (SIRAWC: the newest n2)."""
@@ -139,12 +160,15 @@ class IRAWC(Algorithm):
             return 0
         # Step 4: n of the owed sample updates, on indexes t_i drawn by reshuffling (7.1.2).
         samples = self._samples(self.shuffle.take(n, len(self.db)))
-        B = self.a.minibatch
-        for s in range(0, n, B):
-            d, rho, coef = self._minibatch(samples[s : s + B])
+        if self.a.backend == "numba":  # the same loop compiled: core/kernels/irawc.py
+            d, rho, coef = self._update_numba(samples)
+        else:
+            B = self.a.minibatch
+            for s in range(0, n, B):
+                d, rho, coef = self._minibatch(samples[s : s + B])
         # Statistics from the last minibatch only: a per-minibatch reduction costs ~10 %.
         k = len(d)
-        self.step_stats.add(n, float(d.abs().sum()) * n / k, float(rho.sum()) * n / k,
+        self.step_stats.add(n, float(abs(d).sum()) * n / k, float(rho.sum()) * n / k,
                             round(float((coef == 0).sum()) * n / k))
         self.total_updates += n
         return n
@@ -183,3 +207,12 @@ class IRAWC(Algorithm):
         )
         self.actor.params.add_(self.actor.vjp(tcache, g), alpha=a.beta_actor)
         return d, rho, coef
+
+    def _update_numba(self, mb: Samples) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Steps 4(a)-(c) for every minibatch of ``mb`` in one compiled call, the weights
+        updated in place (``.numpy()`` shares the tensors' memory); returns the last
+        minibatch's d_i, rho_i and c_i, as ``_minibatch`` does."""
+        if not isinstance(mb, OneStepSamples):  # a subclass's step 4(a) needs its own kernel
+            raise NotImplementedError(f"{type(self).__name__} has no numba internal loop")
+        return kernel.run(self, mb.X.numpy(), mb.u.numpy(), mb.logp_old.numpy(), mb.Xn.numpy(),
+                          mb.r.numpy(), mb.boot.numpy())

@@ -60,6 +60,12 @@ minibatch's weights and ``chain_td`` (with ``lambda_sequence`` for (6.15)) compu
 for all draws at once. Their literal, per-sample forms, (6.14) as a recursion with (6.10) and
 (6.15) one K at a time, are ``q_hat_literal`` and ``lambdas_literal`` below: the reference that
 tests/test_irawc_lambda.py checks the vectorised forms against.
+
+``algorithm.backend = "numba"``: the whole internal-loop call is one compiled call
+(core/kernels/irawc_lambda.py, the same steps, the recursion walked level by level), which reads
+D by slot: ``_samples`` makes the same draws from the same Generator (the levels G, then the
+xi's) but gathers nothing (``SlotChains``), and the features of every slot are computed once per
+five (``SlotFeatures``). tests/test_kernels_irawc_lambda.py checks it equal to this torch path.
 """
 
 from __future__ import annotations
@@ -72,7 +78,12 @@ import torch
 from irl.core.algorithms.base import Transition
 from irl.core.algorithms.estimators import one_step_td, rho_and_grad_coef
 from irl.core.algorithms.irawc import IRAWC, Samples
-from irl.core.approximators import DTYPE
+from irl.core.approximators import DTYPE, ArctanMLP
+from irl.core.config import ConfigError
+from irl.core.database import TransitionDatabase
+from irl.core.distributions import NormalDistribution
+from irl.core.kernels.irawc_lambda import chain_depth, irawc_lambda_internal_loop
+from irl.core.plants import Plant
 
 
 def lambda_sequence(rho: np.ndarray, gamma: float, lam_max: float, ups_max: float) -> np.ndarray:
@@ -213,6 +224,38 @@ class LambdaSamples(Samples):
     chains: Chains
 
 
+@dataclass(frozen=True, slots=True)
+class SlotChains:
+    """The numba path's draws for one internal-loop call: the kernel reads D by slot, so this
+    is what ``Chains`` holds less everything gathered from D."""
+
+    idx: np.ndarray  # (n,) the drawn slots t_i
+    depth: np.ndarray  # (n,) the deepest level each draw may reach
+    xi: np.ndarray  # (sum depth,) xi_k / lambda_max, k < depth[s], draw after draw
+
+
+class SlotFeatures:
+    """f(x) and f(x') (float64) of every slot of D, for the numba path: computed once per five,
+    in one batch per internal-loop call for the slots stored since the last, instead of once
+    per draw. Derived from D, so not checkpointed: every slot is recomputed after a load."""
+
+    def __init__(self, dim: int) -> None:
+        self.x, self.x_next = np.empty((0, dim)), np.empty((0, dim))
+        self.stale: set[int] = set()  # slots whose five changed since the last refresh
+
+    def refresh(self, db: TransitionDatabase, plant: Plant) -> tuple[np.ndarray, np.ndarray]:
+        if len(self.x) < db.capacity:  # D grew: so do the tables (stale rows are recomputed)
+            grow = np.empty((db.capacity - len(self.x), self.x.shape[1]))
+            self.x, self.x_next = np.vstack((self.x, grow)), np.vstack((self.x_next, grow))
+        if self.stale:
+            idx = np.fromiter(self.stale, dtype=np.int64, count=len(self.stale))
+            self.stale.clear()
+            b = db.gather(idx)
+            self.x[idx] = plant.features(b.x.astype(np.float64))
+            self.x_next[idx] = plant.features(b.x_next.astype(np.float64))
+        return self.x, self.x_next
+
+
 class IRAWCLambda(IRAWC):
     name = "irawc_lambda"
     _state = ("successor", "_prev")  # checkpointed besides IRAWC's (core/state.py)
@@ -224,6 +267,7 @@ class IRAWCLambda(IRAWC):
         # never saw). A ring database cannot drop a successor before its predecessor.
         self.successor = np.full(self.db.capacity, -1, dtype=np.int64)
         self._prev: tuple[int, Transition] | None = None  # the last event stored, and its slot
+        self._features = SlotFeatures(plant.feature_dim) if self.a.backend == "numba" else None
 
     def _store(self, tr: Transition) -> int:
         """Step 3: the five goes into D (IRAWC's), and the link that makes it the successor of
@@ -242,16 +286,35 @@ class IRAWCLambda(IRAWC):
                     and np.array_equal(prev.x_next, tr.x)):
                 self.successor[p] = slot
         self._prev = (slot, tr)
+        if self._features is not None:
+            self._features.stale.add(slot)
         return slot
 
-    def _samples(self, idx: np.ndarray) -> LambdaSamples:
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        if self._features is not None:  # D is another: its features are recomputed whole
+            self._features.stale = set(range(len(self.db)))
+
+    def _levels(self, n: int) -> np.ndarray:
+        """The levels G of n draws (the module docstring), from the algorithm's Generator."""
+        if self.a.lambda_max > 0:
+            return self.rng.geometric(1.0 - self.a.lambda_max, size=n) - 1  # xi_G >= lambda_max
+        return np.zeros(n, dtype=np.int64)
+
+    def _samples(self, idx: np.ndarray) -> LambdaSamples | SlotChains:
+        """The drawn events and the chains their recursions may visit, with the levels G and
+        the xi's drawn here for the whole call: gathered from D for torch (``_gathered``), as
+        slots for the numba kernel, which reads D itself; the same draws either way."""
+        if self.a.backend == "torch":
+            return self._gathered(idx)
+        depth = chain_depth(idx, self._levels(len(idx)), self.successor)
+        return SlotChains(idx, depth, self.rng.random(int(depth.sum())))
+
+    def _gathered(self, idx: np.ndarray) -> LambdaSamples:
         """IRAWC's X, u, ln phi_t of the drawn events, and the Chains their recursions may
         visit: the levels G are drawn here (see the module docstring), for the whole call."""
-        n, lam_max = len(idx), self.a.lambda_max
-        if lam_max > 0:
-            levels = self.rng.geometric(1.0 - lam_max, size=n) - 1  # G: xi_G >= lambda_max
-        else:
-            levels = np.zeros(n, dtype=np.int64)
+        n = len(idx)
+        levels = self._levels(n)
         cols, depth, cur = [idx], np.zeros(n, dtype=np.int64), idx
         live = levels > 0
         while live.any():
@@ -319,10 +382,34 @@ class IRAWCLambda(IRAWC):
         """Step 4(a) of 7.1.3: d_i = q-hat*_{t_i} - V(x_{t_i})."""
         return self._chain(V, rho, mb.chains)[0]
 
+    def _check_numba(self) -> None:
+        """The compiled chain (core/kernels/irawc_lambda.py) takes an ArctanMLP actor with
+        phi = N(theta, C) only, not the lift's PD blend or phi^L: anything else is an error."""
+        if not (isinstance(self.actor, ArctanMLP) and isinstance(self.dist, NormalDistribution)):
+            raise ConfigError(
+                f"config field algorithm.backend: {self.name!r} has no numba kernel for a "
+                f"{type(self.actor).__name__} actor with {type(self.dist).__name__} (it takes "
+                "an ArctanMLP with N(theta, C)); use backend = 'torch'")
+
+    def _update_numba(self, mb: SlotChains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Steps 4(a)-(c) of every minibatch in one compiled call (core/kernels/irawc_lambda.py)
+        on the draws of ``_samples``, reading D by slot; the weights are updated in place
+        (``.numpy()`` shares the tensors' memory). The last minibatch's d_i, rho_i, c_i."""
+        a, D = self.a, self.db.view()
+        Fx, Fxn = self._features.refresh(self.db, self.plant)
+        return irawc_lambda_internal_loop(
+            self.actor.params.numpy(), self.critic.params.numpy(),
+            np.array([self.actor.n_in, self.actor.n_hidden, self.actor.n_out,
+                      self.critic.n_hidden, a.minibatch]),
+            np.array([a.beta_critic, a.beta_actor, a.rho_b, a.theta_low, a.theta_high, a.g_c,
+                      self.dist.log_norm, a.gamma, a.lambda_max, a.upsilon_max]),
+            self.dist.C_inv.numpy(), Fx, Fxn, D.u, D.r, D.logphi, D.terminal, self.successor,
+            mb.idx, mb.depth, mb.xi)
+
     def estimate(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One draw of q-hat*_{t_i} (6.14) for each slot in idx at the current weights, and the
         number of levels each recursion took. Nothing is updated."""
-        s = self._samples(np.asarray(idx, dtype=np.int64))
+        s = self._gathered(np.asarray(idx, dtype=np.int64))
         V = self.critic(s.X)[:, 0]
         rho = rho_and_grad_coef(self.dist.log_prob(s.u, self.actor(s.X)), s.logp_old,
                                 self.a.rho_b)[0]

@@ -35,9 +35,11 @@ from __future__ import annotations
 import torch
 
 from irl.core.algorithms.acd import OneStepACD
+from irl.core.algorithms.base import Transition
 from irl.core.algorithms.estimators import bound_G
 from irl.core.approximators import DTYPE, ArctanMLP
 from irl.core.config import RunConfig
+from irl.core.kernels import onestep
 from irl.core.plants import Plant
 
 
@@ -50,6 +52,13 @@ class OLMHDP(OneStepACD):
         d_in = plant.feature_dim + plant.action_dim
         self.model_r = ArctanMLP(d_in, self.a.hidden_r, 1, self.rng)
         self.model_s = ArctanMLP(d_in, self.a.hidden_s, plant.feature_dim, self.rng)
+        if self.a.backend == "numba":  # steps 3-5 compiled, tested equal to ``step`` below
+            self.kernel = onestep.OLMHDPKernel(self)
+
+    def step_compiled(self, tr: Transition) -> None:
+        d, clipped, err_r, rms_s = self.kernel.learn(tr)  # core/kernels/onestep.olmhdp_learn
+        self.step_stats.add(1, abs(d), 1.0, clipped)
+        self.step_stats.extra = {"model_abs_err_r": err_r, "model_rms_err_s": rms_s}
 
     def q_and_grad(self, X: torch.Tensor, a: torch.Tensor,
                    bootstrap: bool) -> tuple[torch.Tensor, torch.Tensor]:

@@ -7,12 +7,26 @@ import torch
 
 from irl.core.algorithms.base import OneStepAlgorithm, Transition
 from irl.core.approximators import DTYPE
+from irl.core.config import RunConfig
+from irl.core.kernels import onestep
+from irl.core.plants import Plant
 
 
 class RAWC(OneStepAlgorithm):
     name = "rawc"
 
+    def __init__(self, cfg: RunConfig, plant: Plant, seed: int) -> None:
+        super().__init__(cfg, plant, seed)
+        # backend "numba": steps 3-5 compiled, tested equal to the torch steps below
+        # (RAWC(lambda) binds its own kernel, with its traces).
+        self.kernel = None
+        if self.a.backend == "numba" and type(self) is RAWC:
+            self.kernel = onestep.RAWCKernel(self)
+
     def learn(self, tr: Transition) -> None:
+        if self.kernel is not None:  # core/kernels/onestep.rawc_learn
+            self.step_stats.add(1, abs(self.kernel.learn(tr)), 1.0, 0)
+            return
         f = self.plant.features(np.stack([tr.x, tr.x_next]).astype(np.float64))
         X = torch.as_tensor(f, dtype=DTYPE)
         V, cache = self.critic.forward(X[:1])

@@ -24,6 +24,7 @@ import torch
 from irl.core.algorithms.base import Transition
 from irl.core.algorithms.rawc import RAWC
 from irl.core.approximators import DTYPE
+from irl.core.kernels import onestep
 
 
 class RAWCLambda(RAWC):
@@ -36,6 +37,8 @@ class RAWCLambda(RAWC):
         self.m_theta = torch.zeros(self.actor.n_params, dtype=DTYPE)
         self.m_V = torch.zeros(self.critic.n_params, dtype=DTYPE)
         self._prev: Transition | None = None  # the transition the traces last took in
+        # backend "numba": steps 3-5 compiled, the traces updated in place.
+        self.kernel = onestep.RAWCLambdaKernel(self) if self.a.backend == "numba" else None
 
     def _continues(self, tr: Transition) -> bool:
         """tr is the next step of the trajectory the traces hold: same trial, no step missing."""
@@ -43,10 +46,14 @@ class RAWCLambda(RAWC):
         return p is not None and p.trial == tr.trial and np.array_equal(p.x_next, tr.x)
 
     def learn(self, tr: Transition) -> None:
-        if not self._continues(tr):  # a trial's start: the traces begin again at 0
+        restart = not self._continues(tr)
+        self._prev = tr
+        if self.kernel is not None:  # core/kernels/onestep.rawc_lambda_learn
+            self.step_stats.add(1, abs(self.kernel.learn(tr, restart)), 1.0, 0)
+            return
+        if restart:  # a trial's start: the traces begin again at 0
             self.m_theta.zero_()
             self.m_V.zero_()
-        self._prev = tr
         a, decay = self.a, self.a.gamma * self.a.lam
         f = self.plant.features(np.stack([tr.x, tr.x_next]).astype(np.float64))
         X = torch.as_tensor(f, dtype=DTYPE)

@@ -15,6 +15,10 @@ which are stochastic steps of the quasi-minimization of Psi^n_t and the maximiza
 (section 6.3: the sums (5.5) and (5.11) over i = t-n+1..t, divided by n). Because #D stops growing
 at n2, the intensity stops at min(n1 n2, n_inf): "a number of optimization steps performed between
 consecutive control steps must be limited" (6.3, difference 2); Table 7.4 caps it at n_inf = 10.
+
+The internal loop is IRAWC's on either backend: ``algorithm.backend = "numba"`` runs the same
+compiled kernel (core/kernels/irawc.py) on the ring's slots, which the Reshuffler draws as it
+does IRAWC's; tests/test_kernels_irawc.py checks it equal to torch on a wrapped ring.
 """
 
 from __future__ import annotations

@@ -14,6 +14,10 @@ set when the next step arrives and cleared when the slot is overwritten (the rin
 oldest first, so a successor never goes before its predecessor), so a recursion neither wraps
 from the newest event to the oldest nor crosses a trial's end; the newest event is "x_{i+2}
 unknown" of (6.14) and bootstraps from V(x_{i+1}).
+
+The numba backend runs IRAWC(lambda)'s kernel (core/kernels/irawc_lambda.py) on this ring: it
+follows the same successor links and reads the ring's slots as they are
+(tests/test_kernels_irawc_lambda.py checks it equal to torch on a ring that has wrapped).
 """
 
 from __future__ import annotations

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from pydantic import ConfigDict
 
+from irl.core.kernels.plants import CARTPOLE_PARAMS, cartpole_integrate
 from irl.core.plants.base import Plant, StepResult
 
 
@@ -131,12 +132,20 @@ class CartPoleSwingUp(Plant):
     # Assumed standard deviations of the approximators' inputs (7.2.1).
     FEATURE_SCALE = np.array([2.0, 3.0, 0.8, 0.8, 4.0])
 
+    # step() integrates with core/kernels/plants.cartpole_integrate, integrate() above compiled
+    # (bit for bit the same arithmetic); False runs integrate() itself, the reference the tests
+    # compare the kernel with (tests/test_kernels_plants.py). Not a config field: no run differs.
+    compiled: bool = True
+
     def __init__(self, params: CartPoleParams | None = None) -> None:
         super().__init__()
         self.p = params or CartPoleParams()
         self.dt = self.p.dt
         self.state = np.zeros(4)
         self.steps_left = 0
+        self._prm = np.array([getattr(self.p, f) for f in CARTPOLE_PARAMS])
+        if self.compiled:  # compile (or load from numba's cache) now, not in a timed period
+            cartpole_integrate(self.state, 0.0, self._prm, float(self.dt), 1, np.empty(4))
 
     def reset(self, *, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is not None:
@@ -152,7 +161,15 @@ class CartPoleSwingUp(Plant):
     def step(self, action: np.ndarray) -> StepResult:
         u = float(np.asarray(action, dtype=float).reshape(-1)[0])
         F = min(max(u, -self.p.f_max), self.p.f_max)
-        self.state = integrate(self.state, F, self.p)
+        if self.compiled:
+            # float(): one compiled specialisation, whatever number types the params hold;
+            # a new array each period, as integrate() returns (observations are not aliased)
+            new = np.empty(4)
+            cartpole_integrate(np.asarray(self.state, dtype=np.float64), float(F), self._prm,
+                               float(self.dt), self.p.substeps, new)
+            self.state = new
+        else:
+            self.state = integrate(self.state, F, self.p)
         self.steps_left -= 1
         reward, terminated = self.reward(u, F, self.state)
         truncated = not terminated and self.steps_left <= 0
@@ -168,8 +185,13 @@ class CartPoleSwingUp(Plant):
         return r + (math.cos(s[2]) if abs(s[3]) < 2.0 * math.pi else -1.0), False
 
     def features(self, states: np.ndarray) -> np.ndarray:
+        """[z, z_dot, sin omega, cos omega, omega_dot] / FEATURE_SCALE (7.2.1).
+
+        Filled into one array rather than np.stack-ed: the same values (the same np.sin and
+        np.cos calls, the same dtype) at half the cost, called twice per control step."""
         s = np.asarray(states)
-        f = np.stack(
-            [s[..., 0], s[..., 1], np.sin(s[..., 2]), np.cos(s[..., 2]), s[..., 3]], axis=-1
-        )
+        sin_w, cos_w = np.sin(s[..., 2]), np.cos(s[..., 2])
+        f = np.empty((*s.shape[:-1], 5), dtype=np.result_type(s.dtype, sin_w.dtype))
+        f[..., 0], f[..., 1], f[..., 2], f[..., 3], f[..., 4] = (
+            s[..., 0], s[..., 1], sin_w, cos_w, s[..., 3])
         return f / self.FEATURE_SCALE

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 from pydantic import ConfigDict
 
+from irl.core.kernels.plants import MIMO_OUT, mimo_step
 from irl.core.plants.base import Plant, StepResult
 
 # Section 7.4.2: discount and the box of theta kept by G_j(g, theta) (g_j inside [-1, 1],
@@ -158,6 +159,11 @@ class NarendraMIMO(Plant):
     action_limit = 100.0
     action_bounds = (-1.0, 1.0)  # the normalised cube of 7.4.1 (the gym wrapper's Box)
 
+    # step() runs core/kernels/plants.mimo_step, its reference branch compiled (bit for bit the
+    # same arithmetic); False runs the reference branch, which the tests compare the kernel
+    # with (tests/test_kernels_plants.py). Not a config field: no run differs.
+    compiled: bool = True
+
     def __init__(self, params: MIMOParams | None = None) -> None:
         super().__init__()
         self.p = params or MIMOParams()
@@ -165,6 +171,11 @@ class NarendraMIMO(Plant):
         self.z = np.zeros(3)
         self.k = np.zeros(2)  # k_{t+1}: the phases of the reference in the current obs
         self.t = 0
+        # the kernel's constant arguments, as one compiled specialisation
+        self._kargs = (self.p.alphas, np.asarray(self.p.a_scale, dtype=np.float64),
+                       bool(self.p.clip_action), float(self.p.penalty))
+        if self.compiled:  # compile (or load from numba's cache) now, not in a timed period
+            mimo_step(self.z, np.zeros(2), self.k, np.ones(2), *self._kargs, np.empty(MIMO_OUT))
 
     def _xi(self) -> np.ndarray:
         if self.p.deterministic_reference:
@@ -192,19 +203,30 @@ class NarendraMIMO(Plant):
         return applied, applied * np.asarray(self.p.a_scale)
 
     def step(self, action: np.ndarray) -> StepResult:
-        u = np.asarray(action, dtype=float).reshape(-1)
+        u = np.ascontiguousarray(action, dtype=np.float64).reshape(-1)
         if u.shape != (self.action_dim,):
             raise ValueError(f"action must have {self.action_dim} values, got shape {u.shape}")
-        applied, a = self.control(u)
-        target = reference(self.k)  # z^d_{t+1}, shown to the controller in x_t
-        self.z = dynamics(self.z, a, self.p)
-        r = self.reward(u, self.z, target)
+        if self.compiled:
+            # The branch below in one compiled call. xi is the step's only draw, so drawing it
+            # before the arithmetic leaves the plant's random stream as it is.
+            xi = self._xi()
+            out = np.empty(MIMO_OUT)  # fresh each step: obs, state and info are views of it
+            r = mimo_step(np.asarray(self.z, dtype=np.float64), u,
+                          np.asarray(self.k, dtype=np.float64), xi, *self._kargs, out)
+            obs, self.z, applied, a = out[0:5], out[5:8], out[8:10], out[10:12]
+            target, self.k = out[12:14], out[14:16]
+        else:
+            applied, a = self.control(u)
+            target = reference(self.k)  # z^d_{t+1}, shown to the controller in x_t
+            self.z = dynamics(self.z, a, self.p)
+            r = self.reward(u, self.z, target)
+            self.k = self.k + self._xi()  # k_{t+2} for x_{t+1}
+            obs = self._obs()
         self.t += 1
-        self.k = self.k + self._xi()  # k_{t+2} for x_{t+1}
         truncated = self.t >= self.p.trial_steps
         info = {"u_applied": applied, "applied": applied, "a": a, "reference": target,
                 "k": self.k.copy()}
-        return StepResult(self._obs(), r, False, truncated, info)
+        return StepResult(obs, r, False, truncated, info)
 
     def reward(self, u: np.ndarray, z_next: np.ndarray, target: np.ndarray) -> float:
         """r_{t+1} of 7.4.2: squared tracking errors of z1, z2 and the excess of |u_j| over 1."""

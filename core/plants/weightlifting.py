@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 from pydantic import ConfigDict
 
+from irl.core.kernels.plants import LIFT_OUT, lift_integrate
 from irl.core.plants.base import Plant, StepResult
 
 HALF_PI = 0.5 * math.pi
@@ -302,6 +303,11 @@ class Weightlifting(Plant):
     FEATURE_SCALE = np.array([3.0, 4.0, 3.0, 4.0, 3.0, 4.0])
     FEATURE_ORDER = (0, 3, 1, 4, 2, 5)
 
+    # step() runs core/kernels/plants.lift_integrate, integrate() below compiled (bit for bit
+    # the same arithmetic); False runs integrate() itself, the reference the tests compare the
+    # kernel with (tests/test_kernels_plants.py). Not a config field: no run differs.
+    compiled: bool = True
+
     def __init__(self, params: WeightliftingParams | None = None) -> None:
         super().__init__()
         self.p = params or WeightliftingParams()
@@ -310,6 +316,12 @@ class Weightlifting(Plant):
         self.load_mass = self.p.loads[0]
         self.steps_left = 0
         self._q_max = math.radians(self.p.q_max_deg)
+        p = self.p  # the kernel's arguments after (s, u, m), as one compiled specialisation
+        self._kargs = (float(p.g), float(p.friction), float(p.tau_max), self._q_max,
+                       float(p.dt), int(p.substeps), int(p.rk4_per_tick))
+        if self.compiled:  # compile (or load from numba's cache) now, not in a timed period
+            lift_integrate(np.array(self.q), np.zeros(self.action_dim), 1.0, *self._kargs,
+                           np.empty(LIFT_OUT))
 
     # -- state --------------------------------------------------------------------------------
 
@@ -347,24 +359,36 @@ class Weightlifting(Plant):
         return self.state, {"trial_steps": self.steps_left, "load_mass": self.load_mass}
 
     def step(self, action: np.ndarray) -> StepResult:
-        u = [float(v) for v in np.asarray(action, dtype=float).reshape(-1)]
+        u = np.ascontiguousarray(action, dtype=np.float64).reshape(-1)
         if len(u) != self.action_dim:
             raise ValueError(f"expected {self.action_dim} PD parameters, got {len(u)}")
-        s, label, label_states, torques, hit = self.integrate(self.q, u)
+        s, label, label_states, torques, hit = self._period(u)
         self.q = s
         obs = self._obs(s)
         self.steps_left -= 1
         reward, terminated, parts = self.reward(obs, hit or not self.acceptable(s))
         truncated = not terminated and self.steps_left <= 0
         info = {
-            "label": np.array(label),
-            "label_states": np.concatenate(label_states),
-            "torques": np.array(torques),
+            "label": label,
+            "label_states": label_states,
+            "torques": torques,
             "load_mass": self.load_mass,
             "reward_parts": parts,
             "hit": hit,
         }
         return StepResult(obs, reward, terminated, truncated, info)
+
+    def _period(self, u: np.ndarray) -> tuple[tuple[float, ...], np.ndarray, np.ndarray,
+                                              np.ndarray, bool]:
+        """:meth:`integrate` from the current state with its label parts as arrays (label
+        (6,), label_states (12,), torques (2, 3)): compiled, or the reference itself."""
+        if not self.compiled:
+            s, label, label_states, torques, hit = self.integrate(self.q, u.tolist())
+            return s, np.array(label), np.concatenate(label_states), np.array(torques), hit
+        out = np.empty(LIFT_OUT)  # fresh each period: info's arrays are views of it
+        hit = lift_integrate(np.array(self.q), u, float(self.load_mass), *self._kargs, out)
+        return (tuple(out[:6].tolist()), out[6:12], out[12:24], out[24:30].reshape(2, 3),
+                bool(hit))
 
     def integrate(self, s: tuple[float, ...], u: list[float]):
         """One control period of the digital PD controller (7.2) on the B.2 arm.

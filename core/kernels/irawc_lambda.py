@@ -1,0 +1,168 @@
+"""IRAWC(lambda)'s and SIRAWC(lambda)'s internal loop (6.1, 6.2; 7.1.3), compiled: one call runs
+every minibatch of one ``IRAWC.update(n)``, as core/algorithms/irawc_lambda.py does on torch.
+
+Hold it beside irawc_lambda.py (the module docstring's readings of (6.14) and (6.15), ``_chain``,
+``chain_td``, ``lambda_sequence``) and irawc.py (``_minibatch``). For each drawn t_i, at the
+minibatch's weights:
+
+  rho_i = min(phi(u_i; theta(x_i)) / phi_i, b), c_i (0 where clipped)         (3.12), 7.1.2
+  (a) d_i = q-hat*_{t_i} - V(x_{t_i}) = sum_{k=0}^{L} (prod_{m=1}^{k} gamma rho_{j_m}) d_k
+      (6.14) unrolled along the chain j_0 = t_i, j_{k+1} = successor[j_k], d_k the one-step
+      temporal difference of event j_k, rho_{j_m} of (6.8), stopping at the first level L whose
+      xi_L >= lambda_{i+L} (6.15) or which has no successor the draw may visit
+  (b) w_V     += beta^V d_i rho_i dV(x_i)/dw_V
+  (c) w_theta += beta^theta dtheta(x_i)/dw_theta G(d_i d rho_i/d theta, theta(x_i))     (7.1)
+
+What differs from the torch path, and why it gives the same numbers:
+- D is read by slot, not gathered: f(x) and f(x') of every slot come from a cache computed once
+  per five (IRAWCLambda's ``SlotFeatures``), u, r, ln phi_t, the terminal flag from D's own
+  float32 arrays (promoted to float64 exactly, as ``astype`` does), and the chain from the
+  successor links. The draws (t_i, the levels G, the xi's) are made in Python from the
+  algorithm's Generator, in the order and sizes of ``_samples``; ``chain_depth`` below is its
+  walk that finds how deep each draw may go (the number of xi's it draws).
+- The recursion is walked level by level, and V and rho of a level it does not reach are not
+  evaluated (the torch path evaluates them and multiplies them by zero). The lambdas are
+  ``lambda_sequence``'s closed form, one level at a time: c^k, b^k with every earlier lambda at
+  lambda_max (a level after a lambda below lambda_max gets lambda 0, so the walk stops there).
+- A minibatch's gradients are summed as each d_i is known (their weights do not move until the
+  minibatch ends), a minibatch of one steps the weights at once: core/kernels/irawc.py's scheme.
+- The networks are core/kernels/fast_nets.py's (Cephes arctan, vectorised loops), the sums in
+  another order than torch's BLAS: equal to ~1e-14 relative, not bitwise
+  (tests/test_kernels_irawc_lambda.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from irl.core.kernels.fast_nets import add_scaled, backprop, forward, from_work, layers, to_work
+from irl.core.kernels.irawc import bound_G, normal_log_prob, rho_and_grad_coef
+
+
+@njit(cache=True, error_model="numpy")
+def chain_depth(idx: np.ndarray, levels: np.ndarray, successor: np.ndarray) -> np.ndarray:
+    """How deep the recursion of each draw may go: successor links followed from t_i, at most
+    levels[i] (its G) of them (``IRAWCLambda._samples``' walk, draw by draw)."""
+    depth = np.zeros(len(idx), dtype=np.int64)
+    for i in range(len(idx)):
+        j, k = idx[i], 0
+        while k < levels[i] and successor[j] >= 0:
+            j = successor[j]
+            k += 1
+        depth[i] = k
+    return depth
+
+
+@njit(cache=True, error_model="numpy")
+def lambda_k(c: float, b: float, step: float, lam_max: float, ups_max: float) -> float:
+    """lambda_{i+k} of (6.15) from c^k, b^k and gamma rho_{i+k+1}, as ``lambda_sequence``:
+    lambda_max while Upsilon_i^k = b^k + a^k lambda_max fits under Upsilon_max, the quotient
+    (Upsilon_max - b^k) / a^k clipped into [0, lambda_max] where it does not, 0 once b^k is past
+    Upsilon_max."""
+    a = c * step  # a^k = c^k gamma rho_{i+k+1}
+    if b + a * lam_max <= ups_max:
+        return lam_max
+    if b > ups_max:
+        return 0.0
+    part = (ups_max - b) / (a if a > 0 else 1.0)  # a > 0 wherever the quotient is used
+    return min(max(part, 0.0), lam_max)
+
+
+@njit(cache=True, error_model="numpy")
+def irawc_lambda_internal_loop(
+    pa: np.ndarray, pc: np.ndarray, sizes: np.ndarray, hyper: np.ndarray, C_inv: np.ndarray,
+    Fx: np.ndarray, Fxn: np.ndarray, U: np.ndarray, R: np.ndarray, logphi: np.ndarray,
+    terminal: np.ndarray, successor: np.ndarray,
+    idx: np.ndarray, depth: np.ndarray, xi: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steps 4(a)-(c) for the draws t_i = idx, the actor's flat weights ``pa`` and the critic's
+    ``pc`` (ArctanMLP's layout) updated in place. Returns the last minibatch's d_i, rho_i, c_i.
+
+    D by slot: Fx, Fxn the features of x, x'; U, R, logphi, terminal D's columns; successor the
+    links of (6.14). The draws: depth[i] the deepest level draw i may reach (``chain_depth``),
+    xi its xi_k / lambda_max, k < depth[i], one after another (``Chains.xi``).
+    sizes = [n_in, M^theta, m, M^V, B]; hyper = [beta^V, beta^theta, b, theta_low, theta_high,
+    c of G, ln of N's normaliser, gamma, lambda_max, Upsilon_max].
+    """
+    n_in, Ha, m, Hc, B = sizes[0], sizes[1], sizes[2], sizes[3], sizes[4]
+    beta_c, beta_a, rho_b = hyper[0], hyper[1], hyper[2]
+    low, high, g_c, log_norm = hyper[3], hyper[4], hyper[5], hyper[6]
+    gamma, lam_max, ups_max = hyper[7], hyper[8], hyper[9]
+    n = idx.shape[0]
+    wa, wc = np.empty_like(pa), np.empty_like(pc)  # the weights in fast_nets' work layout
+    to_work(pa, n_in, Ha, wa)
+    to_work(pc, n_in, Hc, wc)
+    actor, critic = layers(wa, n_in, Ha, m), layers(wc, n_in, Hc, 1)
+    ac, hc, v = np.empty(Hc), np.empty(Hc), np.empty(1)  # critic at x_{t_i}: kept for (b)
+    aa, ha, theta = np.empty(Ha), np.empty(Ha), np.empty(m)  # actor at x_{t_i}: kept for (c)
+    an, hn, vn = np.empty(Hc), np.empty(Hc), np.empty(1)  # critic at a level's x'
+    al, hl, theta_l = np.empty(Ha), np.empty(Ha), np.empty(m)  # actor at a deeper level's x
+    q, q_l, g_theta, g_v = np.empty(m), np.empty(m), np.empty(m), np.empty(1)
+    ga_c, ga_a = np.empty(Hc), np.empty(Ha)  # back-propagated hidden directions
+    grad_c, grad_a = np.empty(pc.shape[0]), np.empty(pa.shape[0])  # a minibatch's sums
+    sum_c, sum_a = layers(grad_c, n_in, Hc, 1), layers(grad_a, n_in, Ha, m)
+    k_max = min(B, n)
+    d, rho, coef = np.empty(k_max), np.empty(k_max), np.empty(k_max)
+    x0 = 0  # draw i's xi's start at xi[x0]
+    k = 0
+    for s in range(0, n, B):
+        k = min(B, n - s)
+        if k > 1:
+            grad_c[:] = 0.0
+            grad_a[:] = 0.0
+        for j in range(k):
+            t = idx[s + j]
+            forward(critic, Fx, t, ac, hc, v)  # V(x_{t_i})
+            forward(actor, Fx, t, aa, ha, theta)
+            # rho_i = min(phi(u_i; theta(x_i)) / phi_i, b) (3.12), d rho/d theta = c_i q
+            lp = normal_log_prob(U, t, theta, C_inv, log_norm, q)
+            rho_i, coef[j] = rho_and_grad_coef(lp, logphi[t], rho_b)
+            rho[j] = rho_i
+            # step 4(a): d_i = q-hat*_{t_i} - V(x_{t_i}) by (6.14) with the lambdas of (6.15)
+            forward(critic, Fxn, t, an, hn, vn)
+            V_next = vn[0]  # V(x'_{j_0})
+            d_0 = R[t] + (0.0 if terminal[t] else gamma) * V_next - v[0]  # level 0's d
+            tail = 0.0  # sum_{k>=1} (prod_{m=1}^{k} gamma rho_{j_m}) d_k, levels reached
+            w = 1.0  # prod_{m=1}^{k} gamma rho_{j_m}
+            c, b, p = rho_i, rho_i, 1.0  # c^k, b^k of (6.15); p = c^k / rho_i
+            jk = t  # the event j_k
+            for lev in range(depth[s + j]):  # level lev + 1 exists: is it reached?
+                jn = successor[jk]  # j_{lev+1}; its x is x'_{j_lev}
+                forward(actor, Fx, jn, al, hl, theta_l)
+                lp_l = normal_log_prob(U, jn, theta_l, C_inv, log_norm, q_l)
+                step = gamma * rho_and_grad_coef(lp_l, logphi[jn], rho_b)[0]  # gamma rho (6.8)
+                lam = lambda_k(c, b, step, lam_max, ups_max)  # lambda_{i+lev} (6.15)
+                if not xi[x0 + lev] < lam / lam_max:  # (6.14): xi >= lambda, bootstrap here
+                    break
+                w *= step
+                V_x = V_next  # V(x_{j_{lev+1}}) = V(x'_{j_lev}): the same stored state
+                forward(critic, Fxn, jn, an, hn, vn)
+                V_next = vn[0]
+                tail += w * (R[jn] + (0.0 if terminal[jn] else gamma) * V_next - V_x)
+                # c^{lev+1}, b^{lev+1} as lambda_sequence has them, every earlier lambda at
+                # lambda_max: past a lambda below it the next is 0, and the walk stops there
+                p *= lam_max * step
+                c = rho_i * p
+                b += c
+                jk = jn
+            x0 += depth[s + j]
+            d[j] = d_0 + tail
+            # step 4(b): critic along d_i rho_i dV/dw_V
+            g_v[0] = d[j] * rho_i
+            # step 4(c): G (7.1) applied to d_i d rho/d theta (spec-deviations 3)
+            dc = d[j] * coef[j]
+            for o in range(m):
+                g_theta[o] = bound_G(dc * q[o], theta[o], low, high, g_c)
+            if k == 1:  # a minibatch of one: the gradient at the old weights, added at once
+                backprop(critic, Fx, t, ac, hc, g_v, ga_c, critic, beta_c)
+                backprop(actor, Fx, t, aa, ha, g_theta, ga_a, actor, beta_a)
+            else:
+                backprop(critic, Fx, t, ac, hc, g_v, ga_c, sum_c, 1.0)
+                backprop(actor, Fx, t, aa, ha, g_theta, ga_a, sum_a, 1.0)
+        if k > 1:  # the minibatch's summed steps, applied after all its samples
+            add_scaled(wc, grad_c, beta_c)
+            add_scaled(wa, grad_a, beta_a)
+    from_work(wa, n_in, Ha, pa)
+    from_work(wc, n_in, Hc, pc)
+    return d[:k], rho[:k], coef[:k]
