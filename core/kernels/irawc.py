@@ -17,7 +17,7 @@ A minibatch of B samples is evaluated at the same weights and its steps summed b
 applied, as the reference does: (a)-(c) add each sample's gradient into accumulators, then both
 networks take the sum; a minibatch of one steps the weights straight away, which is the same
 arithmetic (the gradient is the old weights' either way). The networks are core/kernels/
-fast_nets.py's (nets.py's arithmetic in a layout that vectorises; its docstring says why); the
+packed_nets.py's (nets.py's arithmetic in a layout that vectorises; its docstring says why); the
 weights are copied into that layout at the start of a call and back at the end. The random
 draws (the reshuffled t_i), the gathering of X, X', u, r, ln phi_t, boot (``IRAWC._samples``)
 and the statistics stay in Python; the kernel only reads them. Buffers are allocated once per

@@ -26,8 +26,9 @@ What differs from the torch path, and why it gives the same numbers:
   lambda_max (a level after a lambda below lambda_max gets lambda 0, so the walk stops there).
 - A minibatch's gradients are summed as each d_i is known (their weights do not move until the
   minibatch ends), a minibatch of one steps the weights at once: core/kernels/irawc.py's scheme.
-- The networks are core/kernels/fast_nets.py's (Cephes arctan, vectorised loops), the sums in
-  another order than torch's BLAS: equal to ~1e-14 relative, not bitwise
+- The networks are core/kernels/packed_nets.py's (Cephes arctan, vectorised loops, one work
+  array per network and one state array per evaluation), the sums in another order than
+  torch's BLAS: equal to ~1e-14 relative, not bitwise
   (tests/test_kernels_irawc_lambda.py).
 """
 
@@ -36,8 +37,18 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from irl.core.kernels.fast_nets import add_scaled, backprop, forward, from_work, layers, to_work
 from irl.core.kernels.irawc import bound_G, normal_log_prob, rho_and_grad_coef
+from irl.core.kernels.packed_nets import (
+    OUT,
+    G,
+    add_scaled,
+    backprop,
+    forward,
+    from_work,
+    state_shape,
+    to_work,
+    work_shape,
+)
 
 
 @njit(cache=True, error_model="numpy")
@@ -90,55 +101,57 @@ def irawc_lambda_internal_loop(
     low, high, g_c, log_norm = hyper[3], hyper[4], hyper[5], hyper[6]
     gamma, lam_max, ups_max = hyper[7], hyper[8], hyper[9]
     n = idx.shape[0]
-    wa, wc = np.empty_like(pa), np.empty_like(pc)  # the weights in fast_nets' work layout
-    to_work(pa, n_in, Ha, wa)
-    to_work(pc, n_in, Hc, wc)
-    actor, critic = layers(wa, n_in, Ha, m), layers(wc, n_in, Hc, 1)
-    ac, hc, v = np.empty(Hc), np.empty(Hc), np.empty(1)  # critic at x_{t_i}: kept for (b)
-    aa, ha, theta = np.empty(Ha), np.empty(Ha), np.empty(m)  # actor at x_{t_i}: kept for (c)
-    an, hn, vn = np.empty(Hc), np.empty(Hc), np.empty(1)  # critic at a level's x'
-    al, hl, theta_l = np.empty(Ha), np.empty(Ha), np.empty(m)  # actor at a deeper level's x
-    q, q_l, g_theta, g_v = np.empty(m), np.empty(m), np.empty(m), np.empty(1)
-    ga_c, ga_a = np.empty(Hc), np.empty(Ha)  # back-propagated hidden directions
-    grad_c, grad_a = np.empty(pc.shape[0]), np.empty(pa.shape[0])  # a minibatch's sums
-    sum_c, sum_a = layers(grad_c, n_in, Hc, 1), layers(grad_a, n_in, Ha, m)
+    Wa, Wc = np.zeros(work_shape(n_in, Ha, m)), np.zeros(work_shape(n_in, Hc, 1))
+    to_work(pa, n_in, Ha, m, Wa)  # the weights in packed_nets' work layout
+    to_work(pc, n_in, Hc, 1, Wc)
+    Ga, Gc = np.zeros_like(Wa), np.zeros_like(Wc)  # a minibatch's summed gradients
+    Sa = np.zeros(state_shape(Ha, m))  # the actor at x_{t_i}: theta = Sa[OUT, :m], kept for (c)
+    Sc = np.zeros(state_shape(Hc, 1))  # the critic at x_{t_i}: kept for (b)
+    Sn = np.zeros(state_shape(Hc, 1))  # the critic at a level's x'
+    Sl = np.zeros(state_shape(Ha, m))  # the actor at a deeper level's x
+    q, q_l = np.empty(m), np.empty(m)
     k_max = min(B, n)
     d, rho, coef = np.empty(k_max), np.empty(k_max), np.empty(k_max)
     x0 = 0  # draw i's xi's start at xi[x0]
     k = 0
     for s in range(0, n, B):
         k = min(B, n - s)
-        if k > 1:
-            grad_c[:] = 0.0
-            grad_a[:] = 0.0
+        # Where steps (b), (c) go: a minibatch of one into the weights at once (the gradient is
+        # the old weights' either way), a larger one into the sums, applied after its samples.
+        if k == 1:
+            Tc, Ta, alpha_c, alpha_a = Wc, Wa, beta_c, beta_a
+        else:
+            Tc, Ta, alpha_c, alpha_a = Gc, Ga, 1.0, 1.0
+            Gc[:] = 0.0
+            Ga[:] = 0.0
         for j in range(k):
             t = idx[s + j]
-            forward(critic, Fx, t, ac, hc, v)  # V(x_{t_i})
-            forward(actor, Fx, t, aa, ha, theta)
+            forward(Wc, n_in, Hc, 1, Fx, t, Sc)  # V(x_{t_i})
+            forward(Wa, n_in, Ha, m, Fx, t, Sa)  # theta(x_{t_i})
             # rho_i = min(phi(u_i; theta(x_i)) / phi_i, b) (3.12), d rho/d theta = c_i q
-            lp = normal_log_prob(U, t, theta, C_inv, log_norm, q)
+            lp = normal_log_prob(U, t, Sa, C_inv, log_norm, q)
             rho_i, coef[j] = rho_and_grad_coef(lp, logphi[t], rho_b)
             rho[j] = rho_i
             # step 4(a): d_i = q-hat*_{t_i} - V(x_{t_i}) by (6.14) with the lambdas of (6.15)
-            forward(critic, Fxn, t, an, hn, vn)
-            V_next = vn[0]  # V(x'_{j_0})
-            d_0 = R[t] + (0.0 if terminal[t] else gamma) * V_next - v[0]  # level 0's d
+            forward(Wc, n_in, Hc, 1, Fxn, t, Sn)
+            V_next = Sn[OUT, 0]  # V(x'_{j_0})
+            d_0 = R[t] + (0.0 if terminal[t] else gamma) * V_next - Sc[OUT, 0]  # level 0's d
             tail = 0.0  # sum_{k>=1} (prod_{m=1}^{k} gamma rho_{j_m}) d_k, levels reached
             w = 1.0  # prod_{m=1}^{k} gamma rho_{j_m}
             c, b, p = rho_i, rho_i, 1.0  # c^k, b^k of (6.15); p = c^k / rho_i
             jk = t  # the event j_k
             for lev in range(depth[s + j]):  # level lev + 1 exists: is it reached?
                 jn = successor[jk]  # j_{lev+1}; its x is x'_{j_lev}
-                forward(actor, Fx, jn, al, hl, theta_l)
-                lp_l = normal_log_prob(U, jn, theta_l, C_inv, log_norm, q_l)
+                forward(Wa, n_in, Ha, m, Fx, jn, Sl)
+                lp_l = normal_log_prob(U, jn, Sl, C_inv, log_norm, q_l)
                 step = gamma * rho_and_grad_coef(lp_l, logphi[jn], rho_b)[0]  # gamma rho (6.8)
                 lam = lambda_k(c, b, step, lam_max, ups_max)  # lambda_{i+lev} (6.15)
                 if not xi[x0 + lev] < lam / lam_max:  # (6.14): xi >= lambda, bootstrap here
                     break
                 w *= step
                 V_x = V_next  # V(x_{j_{lev+1}}) = V(x'_{j_lev}): the same stored state
-                forward(critic, Fxn, jn, an, hn, vn)
-                V_next = vn[0]
+                forward(Wc, n_in, Hc, 1, Fxn, jn, Sn)
+                V_next = Sn[OUT, 0]
                 tail += w * (R[jn] + (0.0 if terminal[jn] else gamma) * V_next - V_x)
                 # c^{lev+1}, b^{lev+1} as lambda_sequence has them, every earlier lambda at
                 # lambda_max: past a lambda below it the next is 0, and the walk stops there
@@ -149,20 +162,16 @@ def irawc_lambda_internal_loop(
             x0 += depth[s + j]
             d[j] = d_0 + tail
             # step 4(b): critic along d_i rho_i dV/dw_V
-            g_v[0] = d[j] * rho_i
+            Sc[G, 0] = d[j] * rho_i
+            backprop(Wc, n_in, Hc, 1, Fx, t, Sc, Tc, alpha_c)
             # step 4(c): G (7.1) applied to d_i d rho/d theta (spec-deviations 3)
             dc = d[j] * coef[j]
             for o in range(m):
-                g_theta[o] = bound_G(dc * q[o], theta[o], low, high, g_c)
-            if k == 1:  # a minibatch of one: the gradient at the old weights, added at once
-                backprop(critic, Fx, t, ac, hc, g_v, ga_c, critic, beta_c)
-                backprop(actor, Fx, t, aa, ha, g_theta, ga_a, actor, beta_a)
-            else:
-                backprop(critic, Fx, t, ac, hc, g_v, ga_c, sum_c, 1.0)
-                backprop(actor, Fx, t, aa, ha, g_theta, ga_a, sum_a, 1.0)
+                Sa[G, o] = bound_G(dc * q[o], Sa[OUT, o], low, high, g_c)
+            backprop(Wa, n_in, Ha, m, Fx, t, Sa, Ta, alpha_a)
         if k > 1:  # the minibatch's summed steps, applied after all its samples
-            add_scaled(wc, grad_c, beta_c)
-            add_scaled(wa, grad_a, beta_a)
-    from_work(wa, n_in, Ha, pa)
-    from_work(wc, n_in, Hc, pc)
+            add_scaled(Wc, Gc, beta_c)
+            add_scaled(Wa, Ga, beta_a)
+    from_work(Wa, n_in, Ha, m, pa)
+    from_work(Wc, n_in, Hc, 1, pc)
     return d[:k], rho[:k], coef[:k]

@@ -1,8 +1,7 @@
 """The arctan perceptrons of 7.1 (core/approximators.ArctanMLP) for one sample at a time, as
 core/kernels/nets.py computes them, in a layout that the vector units and numba's inliner take:
-the form the internal-loop kernels (core/kernels/irawc.py) and the one-step ones
-(core/kernels/onestep.py) use. (core/kernels/fast_nets.py is its first form, the same numbers
-with the layers as separate arrays, ~1.4x slower; core/kernels/irawc_lambda.py uses it.)
+the form the internal-loop kernels (core/kernels/irawc.py, core/kernels/irawc_lambda.py) and
+the one-step ones (core/kernels/onestep.py) use.
 
 Why another form. On the cart-pole's networks (critic 5-40-1 at x and x', actor 5-20-1) a
 sample update with nets.py costs ~4 us; this form ~0.5 us, the same numbers to an ulp or so:
