@@ -14,8 +14,8 @@ figure to read. The kernel's first call (compilation, or loading numba's on-disk
 reported apart and not counted.
 
 Then, for the numba rows, where the time of one ``update(n)`` goes: drawing the indexes
-(``Reshuffler.take``), gathering D's rows and computing the features in numpy
-(``IRAWC._samples``), the compiled kernel (``IRAWC._update_numba``), and the rest (Python).
+(``Reshuffler.take``), the features of the five a control step adds (``SlotFeatures``: the
+kernel reads D by slot), the compiled kernel (``IRAWC._update_numba``), and the rest (Python).
 ``--lambda`` adds IRAWC(lambda)'s rows (benchmarks/internal_loop_lambda.py).
 """
 
@@ -83,24 +83,25 @@ def side_by_side(algos: dict[str, IRAWC], n: int, seconds: float,
 
 def split(algo: IRAWC, n: int, reps: int = 200) -> dict[str, float]:
     """ns per sample update of each part of ``update(n)``, the median of ``reps`` calls, each
-    part on fresh draws as in ``update`` (the same rows again would sit in the caches)."""
-    parts: dict[str, list[float]] = {"take": [], "gather+features": [], "kernel": [],
-                                     "update(n)": []}
+    part on fresh draws as in ``update`` (the same rows again would sit in the caches): drawing
+    the slots, the features of one newly stored five (``SlotFeatures``, once per control step
+    in a run), the compiled kernel, and ``update(n)`` whole."""
+    parts: dict[str, list[float]] = {"take": [], "features": [], "kernel": [], "update(n)": []}
     for _ in range(reps):
         t0 = time.perf_counter()
         idx = algo.shuffle.take(n, len(algo.db))
         t1 = time.perf_counter()
-        samples = algo._samples(idx)
+        algo._features.stale.add(int(idx[0]))  # as one new five per control step would
+        algo._features.refresh(algo.db, algo.plant)
         t2 = time.perf_counter()
-        algo._update_numba(samples)
+        algo._update_numba(algo._draws(idx))
         t3 = time.perf_counter()
         algo.update(n)
         t4 = time.perf_counter()
         for name, t in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
             parts[name].append(t)
     out = {name: float(np.median(ts)) / n * 1e9 for name, ts in parts.items()}
-    out["python rest"] = max(out["update(n)"] - out["take"] - out["gather+features"]
-                             - out["kernel"], 0.0)
+    out["python rest"] = max(out["update(n)"] - out["take"] - out["kernel"], 0.0)
     return out
 
 
@@ -132,12 +133,12 @@ def main() -> None:
         print(f"\n{name}'s first call ({how}): {seconds * 1e3:.0f} ms, not counted above", end="")
     print()
     print("\nwhere a numba update(n) goes, ns per sample update:")
-    print(f"{'profile':>16} {'minibatch':>9} {'per call':>8} {'take':>6} {'gather+features':>16} "
+    print(f"{'profile':>16} {'minibatch':>9} {'per call':>8} {'take':>6} {'features':>9} "
           f"{'kernel':>7} "
           f"{'python rest':>12} {'update(n)':>10}")
     for (profile, mb, n), algo in fast_algos.items():
         p = split(algo, n)
-        print(f"{profile:>16} {mb:>9} {n:>8} {p['take']:>6.0f} {p['gather+features']:>16.0f} "
+        print(f"{profile:>16} {mb:>9} {n:>8} {p['take']:>6.0f} {p['features']:>9.0f} "
               f"{p['kernel']:>7.0f} {p['python rest']:>12.0f} {p['update(n)']:>10.0f}")
     if a.with_lambda:
         from benchmarks.internal_loop_lambda import lambda_rows

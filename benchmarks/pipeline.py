@@ -2,6 +2,7 @@
 
     python -m benchmarks.pipeline lockstep [--trials 20]
     python -m benchmarks.pipeline realtime [--seconds 60] [--hogs 2]
+    python -m benchmarks.pipeline intensity [--trials 10]
 
 lockstep: plant steps per second of plant, explorer, learner and recorder together, for RAWC
 (one update per step: the bus's cost) and IRAWC (Table 7.4 intensity); plus MCAP bytes per step.
@@ -9,6 +10,11 @@ realtime: the latency from publishing a state to its action's arrival at the pla
 and the control period's jitter while the learner is kept busy (n1, n_inf so large the internal
 loop never catches up), all read from the recording. ``--hogs N`` runs N CPU-burning
 processes (busy loops at the default priority) beside the run for its whole length.
+intensity: the learner's achieved intensity in realtime (cart-pole IRAWC at its profile's
+0.1 s period, per sample, ``--trials`` trials) on the torch and the numba backend in turn:
+sample updates done / owed per control step (Table 7.2 step 4's min(n1 #D, n_inf)) with the
+profile's intensity, and the updates done per step with an intensity it never reaches (n1,
+n_inf so large the internal loop works the whole period), read from ``learner/stats``.
 """
 
 from __future__ import annotations
@@ -75,16 +81,48 @@ def realtime(seconds: float, hogs: int = 0, qos: bool = True) -> None:
           f"{np.percentile(lat, 99):.2f} ms, max {lat.max():.2f} ms")
 
 
+def intensity(trials: int) -> None:
+    tmp = tempfile.mkdtemp()
+    print(f"{'backend':<7} {'intensity':<10} {'steps':>6} {'owed/step':>10} {'done/step p10':>14} "
+          f"{'p50':>7} {'done/owed p10':>14} {'p50':>5} {'mean':>5} {'updates/s':>10}")
+    for backend in ("torch", "numba"):
+        for name, extra in (("profile", {}),
+                            ("unbounded", {"algorithm.n1": 1000.0, "algorithm.n_inf": 10**9})):
+            cfg = build_config("cartpole-irawc", {
+                "run_id": f"bench-int-{backend}-{name}", "recordings_dir": tmp,
+                "clock": "realtime", "stop.trials": trials, "stop.average": CLEAR,
+                "algorithm.backend": backend, "algorithm.minibatch": 1,
+                "zenoh.base_port": free_port_block(), **extra})
+            res = launch(cfg, quiet=True)
+            last: dict[int, object] = {}  # a step's last statistics: its work when superseded
+            for _t, m in iter_messages(res.recording, {"learner/stats"}):
+                last[m.version] = m
+            st = [m for m in last.values() if m.owed > 0]
+            done = np.array([m.updates for m in st], dtype=float)
+            owed = np.array([m.owed for m in st], dtype=float)
+            frac = done / owed
+            rate = np.median([m.updates_per_s for m in st if m.updates_per_s > 0])
+            print(f"{backend:<7} {name:<10} {len(st):>6} {np.median(owed):>10,.0f} "
+                  f"{np.percentile(done, 10):>14,.0f} {np.median(done):>7,.0f} "
+                  f"{np.percentile(frac, 10):>14.3f} {np.median(frac):>5.3f} {frac.mean():>5.3f} "
+                  f"{rate:>10,.0f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("mode", choices=["lockstep", "realtime"])
+    ap.add_argument("mode", choices=["lockstep", "realtime", "intensity"])
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside the run")
     ap.add_argument("--no-qos", action="store_true",
                     help="states and actions without Zenoh REAL_TIME priority and express")
     a = ap.parse_args()
-    lockstep(a.trials) if a.mode == "lockstep" else realtime(a.seconds, a.hogs, not a.no_qos)
+    if a.mode == "lockstep":
+        lockstep(a.trials)
+    elif a.mode == "intensity":
+        intensity(a.trials)
+    else:
+        realtime(a.seconds, a.hogs, not a.no_qos)
 
 
 if __name__ == "__main__":

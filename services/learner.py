@@ -2,9 +2,10 @@
 
 ``lockstep``: for each transition, the whole intensity of Table 7.2 step 4 runs, then the
 weights (version = transitions processed) and statistics go out.
-``realtime``: the internal loop runs in minibatch chunks as fast as the CPU allows, up to the
-step's intensity; a transition arriving mid-work first publishes the weights reached so far,
-and the unfinished remainder is dropped (it would otherwise pile up without bound).
+``realtime``: the internal loop runs in chunks of whole minibatches (about a millisecond of work
+each, ``Learner.chunk``) as fast as the CPU allows, up to the step's intensity; a transition
+arriving mid-work first publishes the weights reached so far, and the unfinished remainder is
+dropped (it would otherwise pile up without bound).
 
 Nothing is lost to a crash: each transition goes into the learner's store
 (``services/store.py``) before it is learned, and the algorithm's state is checkpointed every
@@ -34,6 +35,8 @@ from irl.services.recorder import FLUSH_PERIOD_S
 from irl.services.recordings import iter_messages
 from irl.services.restore import resume_algorithm
 from irl.services.store import LearnerStore, run_files
+
+CHUNK_S = 1e-3  # realtime: about this much internal-loop work between polls of the inbox
 
 
 def run(cfg: RunConfig) -> None:
@@ -195,7 +198,7 @@ class Learner:
                                  timeout=0 if self.owed else 0.2)
             if msg is None:
                 if self.owed:
-                    n = self.algo.update(min(self.owed, self.cfg.algorithm.minibatch))
+                    n = self.algo.update(min(self.owed, self.chunk()))
                     self.owed -= n
                     self.done += n
                     if self.owed == 0:
@@ -213,6 +216,15 @@ class Learner:
             if self.owed == 0:
                 self.publish()
                 self.checkpoint()
+
+    def chunk(self) -> int:
+        """Realtime: the sample updates of one ``update`` call between polls of the inbox, in
+        whole minibatches: about ``CHUNK_S`` of work at the rate measured over the last second,
+        at least one minibatch. A call and its poll cost ~10 us and the compiled per-sample
+        loop does a sample update in ~1 us, so a chunk of one minibatch (1) would spend most of
+        the CPU around the loop; ~1 ms keeps a new transition waiting at most about that."""
+        B = getattr(self.cfg.algorithm, "minibatch", 1)  # the one-step algorithms: 1
+        return B * max(1, int(self.rate * CHUNK_S) // B)
 
     # -- the steps both clocks share --------------------------------------------------------
     def accept(self, msg: TransitionMsg) -> list[tuple[TransitionMsg, Transition]]:

@@ -22,10 +22,14 @@ per internal-loop call by ``_samples`` and sliced into minibatches. IRAWC(lambda
 
 ``algorithm.backend = "numba"``: the same internal loop in one compiled call per ``update``
 (core/kernels/irawc.py, steps (a)-(c) as above, tested equal in tests/test_kernels_irawc.py):
-the draws, ``_samples`` and the statistics stay here; ``_update_numba`` is the one method a
-subclass with another step 4(a) overrides. The kernels take an ArctanMLP actor or the lift's PD
-blend (7.3.1), with phi = N(theta, C) or the labelled family's phi^L (6.4): anything else with
-backend numba is an error at construction (``_check_numba``), never a silent fall back to torch.
+the draws and the statistics stay here. The kernel reads D by slot instead of taking gathered
+``Samples``: f(x) and f(x') of every five come from ``SlotFeatures``, computed once per five
+rather than once per draw (gathering and computing the features of each draw cost 0.4 us, a
+third of a sample update). ``_draws`` (what the kernel reads beside D) and ``_update_numba``
+are the methods a subclass with another step 4(a) overrides. The kernels take an ArctanMLP actor
+or the lift's PD blend (7.3.1), with phi = N(theta, C) or the labelled family's phi^L (6.4):
+anything else with backend numba is an error at construction (``_check_numba``), never a silent
+fall back to torch.
 """
 
 from __future__ import annotations
@@ -102,6 +106,29 @@ class Reshuffler(Stateful):
         return np.concatenate(out) if out else np.empty(0, dtype=np.int64)
 
 
+class SlotFeatures:
+    """f(x) and f(x') (float64) of every slot of D, for the numba path: computed once per five,
+    in one batch per internal-loop call for the slots stored since the last, instead of once
+    per draw. The same function of the same stored floats as ``IRAWC._samples`` computes, row
+    by row. Derived from D, so not checkpointed: every slot is recomputed after a load."""
+
+    def __init__(self, dim: int) -> None:
+        self.x, self.x_next = np.empty((0, dim)), np.empty((0, dim))
+        self.stale: set[int] = set()  # slots whose five changed since the last refresh
+
+    def refresh(self, db: TransitionDatabase, plant) -> tuple[np.ndarray, np.ndarray]:
+        if len(self.x) < db.capacity:  # D grew: so do the tables (stale rows are recomputed)
+            grow = np.empty((db.capacity - len(self.x), self.x.shape[1]))
+            self.x, self.x_next = np.vstack((self.x, grow)), np.vstack((self.x_next, grow))
+        if self.stale:
+            idx = np.fromiter(self.stale, dtype=np.int64, count=len(self.stale))
+            self.stale.clear()
+            D = db.view()  # only x and x' are read: a whole ``gather`` costs more than both
+            self.x[idx] = plant.features(D.x[idx].astype(np.float64))
+            self.x_next[idx] = plant.features(D.x_next[idx].astype(np.float64))
+        return self.x, self.x_next
+
+
 class IRAWC(Algorithm):
     name = "irawc"
     _state = ("db", "shuffle", "_carry")  # checkpointed besides the base's (core/state.py)
@@ -111,8 +138,10 @@ class IRAWC(Algorithm):
         self.db = self._database()
         self.shuffle = Reshuffler(self.rng)
         self._carry = 0.0  # fractional part of n1 #D carried to the next step
+        self._features: SlotFeatures | None = None  # the numba path's f(x), f(x') by slot
         if self.a.backend == "numba":
             self._check_numba()  # after _database: the labelled family swaps phi there
+            self._features = SlotFeatures(plant.feature_dim)
 
     def _check_numba(self) -> None:
         """The compiled internal loops (core/kernels/irawc.py) run an ArctanMLP actor or the
@@ -144,7 +173,15 @@ class IRAWC(Algorithm):
 
     def _store(self, tr: Transition) -> int:
         """Step 3: the five goes into D; returns its slot."""
-        return self.db.append(tr.x, tr.u, tr.r, tr.x_next, tr.logphi, tr.terminal, tr.trial)
+        slot = self.db.append(tr.x, tr.u, tr.r, tr.x_next, tr.logphi, tr.terminal, tr.trial)
+        if self._features is not None:
+            self._features.stale.add(slot)
+        return slot
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        if self._features is not None:  # D is another: its features are recomputed whole
+            self._features.stale = set(range(len(self.db)))
 
     def observe(self, tr: Transition) -> int:
         self._store(tr)  # step 3
@@ -159,10 +196,11 @@ class IRAWC(Algorithm):
         if n <= 0:
             return 0
         # Step 4: n of the owed sample updates, on indexes t_i drawn by reshuffling (7.1.2).
-        samples = self._samples(self.shuffle.take(n, len(self.db)))
+        idx = self.shuffle.take(n, len(self.db))
         if self.a.backend == "numba":  # the same loop compiled: core/kernels/irawc.py
-            d, rho, coef = self._update_numba(samples)
+            d, rho, coef = self._update_numba(self._draws(idx))
         else:
+            samples = self._samples(idx)
             B = self.a.minibatch
             for s in range(0, n, B):
                 d, rho, coef = self._minibatch(samples[s : s + B])
@@ -208,11 +246,15 @@ class IRAWC(Algorithm):
         self.actor.params.add_(self.actor.vjp(tcache, g), alpha=a.beta_actor)
         return d, rho, coef
 
-    def _update_numba(self, mb: Samples) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Steps 4(a)-(c) for every minibatch of ``mb`` in one compiled call, the weights
-        updated in place (``.numpy()`` shares the tensors' memory); returns the last
-        minibatch's d_i, rho_i and c_i, as ``_minibatch`` does."""
-        if not isinstance(mb, OneStepSamples):  # a subclass's step 4(a) needs its own kernel
-            raise NotImplementedError(f"{type(self).__name__} has no numba internal loop")
-        return kernel.run(self, mb.X.numpy(), mb.u.numpy(), mb.logp_old.numpy(), mb.Xn.numpy(),
-                          mb.r.numpy(), mb.boot.numpy())
+    def _draws(self, idx: np.ndarray) -> np.ndarray:
+        """What the numba kernel reads besides D for the drawn slots t_i: for IRAWC, the slots
+        themselves (a subclass may draw more here, in the torch path's order)."""
+        return idx
+
+    def _update_numba(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Steps 4(a)-(c) for every minibatch of the drawn slots ``idx`` in one compiled call
+        that reads D by slot, the weights updated in place (``.numpy()`` shares the tensors'
+        memory); returns the last minibatch's d_i, rho_i and c_i, as ``_minibatch`` does."""
+        Fx, Fxn = self._features.refresh(self.db, self.plant)
+        D = self.db.view()
+        return kernel.run(self, Fx, Fxn, D.u, D.r, D.logphi, D.terminal, idx)

@@ -63,9 +63,10 @@ tests/test_irawc_lambda.py checks the vectorised forms against.
 
 ``algorithm.backend = "numba"``: the whole internal-loop call is one compiled call
 (core/kernels/irawc_lambda.py, the same steps, the recursion walked level by level), which reads
-D by slot: ``_samples`` makes the same draws from the same Generator (the levels G, then the
+D by slot: ``_draws`` makes ``_samples``'s draws from the same Generator (the levels G, then the
 xi's) but gathers nothing (``SlotChains``), and the features of every slot are computed once per
-five (``SlotFeatures``). tests/test_kernels_irawc_lambda.py checks it equal to this torch path.
+five (IRAWC's ``SlotFeatures``). tests/test_kernels_irawc_lambda.py checks it equal to this torch
+path.
 """
 
 from __future__ import annotations
@@ -80,10 +81,8 @@ from irl.core.algorithms.estimators import one_step_td, rho_and_grad_coef
 from irl.core.algorithms.irawc import IRAWC, Samples
 from irl.core.approximators import DTYPE, ArctanMLP
 from irl.core.config import ConfigError
-from irl.core.database import TransitionDatabase
 from irl.core.distributions import NormalDistribution
 from irl.core.kernels.irawc_lambda import chain_depth, irawc_lambda_internal_loop
-from irl.core.plants import Plant
 
 
 def lambda_sequence(rho: np.ndarray, gamma: float, lam_max: float, ups_max: float) -> np.ndarray:
@@ -234,28 +233,6 @@ class SlotChains:
     xi: np.ndarray  # (sum depth,) xi_k / lambda_max, k < depth[s], draw after draw
 
 
-class SlotFeatures:
-    """f(x) and f(x') (float64) of every slot of D, for the numba path: computed once per five,
-    in one batch per internal-loop call for the slots stored since the last, instead of once
-    per draw. Derived from D, so not checkpointed: every slot is recomputed after a load."""
-
-    def __init__(self, dim: int) -> None:
-        self.x, self.x_next = np.empty((0, dim)), np.empty((0, dim))
-        self.stale: set[int] = set()  # slots whose five changed since the last refresh
-
-    def refresh(self, db: TransitionDatabase, plant: Plant) -> tuple[np.ndarray, np.ndarray]:
-        if len(self.x) < db.capacity:  # D grew: so do the tables (stale rows are recomputed)
-            grow = np.empty((db.capacity - len(self.x), self.x.shape[1]))
-            self.x, self.x_next = np.vstack((self.x, grow)), np.vstack((self.x_next, grow))
-        if self.stale:
-            idx = np.fromiter(self.stale, dtype=np.int64, count=len(self.stale))
-            self.stale.clear()
-            b = db.gather(idx)
-            self.x[idx] = plant.features(b.x.astype(np.float64))
-            self.x_next[idx] = plant.features(b.x_next.astype(np.float64))
-        return self.x, self.x_next
-
-
 class IRAWCLambda(IRAWC):
     name = "irawc_lambda"
     _state = ("successor", "_prev")  # checkpointed besides IRAWC's (core/state.py)
@@ -267,7 +244,6 @@ class IRAWCLambda(IRAWC):
         # never saw). A ring database cannot drop a successor before its predecessor.
         self.successor = np.full(self.db.capacity, -1, dtype=np.int64)
         self._prev: tuple[int, Transition] | None = None  # the last event stored, and its slot
-        self._features = SlotFeatures(plant.feature_dim) if self.a.backend == "numba" else None
 
     def _store(self, tr: Transition) -> int:
         """Step 3: the five goes into D (IRAWC's), and the link that makes it the successor of
@@ -286,14 +262,7 @@ class IRAWCLambda(IRAWC):
                     and np.array_equal(prev.x_next, tr.x)):
                 self.successor[p] = slot
         self._prev = (slot, tr)
-        if self._features is not None:
-            self._features.stale.add(slot)
         return slot
-
-    def load_state_dict(self, state: dict) -> None:
-        super().load_state_dict(state)
-        if self._features is not None:  # D is another: its features are recomputed whole
-            self._features.stale = set(range(len(self.db)))
 
     def _levels(self, n: int) -> np.ndarray:
         """The levels G of n draws (the module docstring), from the algorithm's Generator."""
@@ -301,12 +270,14 @@ class IRAWCLambda(IRAWC):
             return self.rng.geometric(1.0 - self.a.lambda_max, size=n) - 1  # xi_G >= lambda_max
         return np.zeros(n, dtype=np.int64)
 
-    def _samples(self, idx: np.ndarray) -> LambdaSamples | SlotChains:
-        """The drawn events and the chains their recursions may visit, with the levels G and
-        the xi's drawn here for the whole call: gathered from D for torch (``_gathered``), as
-        slots for the numba kernel, which reads D itself; the same draws either way."""
-        if self.a.backend == "torch":
-            return self._gathered(idx)
+    def _samples(self, idx: np.ndarray) -> LambdaSamples:
+        """The torch path's drawn events and the chains their recursions may visit, gathered
+        from D, with the levels G and the xi's drawn here for the whole call (``_gathered``)."""
+        return self._gathered(idx)
+
+    def _draws(self, idx: np.ndarray) -> SlotChains:
+        """The numba path's: the same draws from the same Generator as ``_samples`` (the levels
+        G, then the xi's), as slots, for the kernel that reads D itself."""
         depth = chain_depth(idx, self._levels(len(idx)), self.successor)
         return SlotChains(idx, depth, self.rng.random(int(depth.sum())))
 
@@ -393,7 +364,7 @@ class IRAWCLambda(IRAWC):
 
     def _update_numba(self, mb: SlotChains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Steps 4(a)-(c) of every minibatch in one compiled call (core/kernels/irawc_lambda.py)
-        on the draws of ``_samples``, reading D by slot; the weights are updated in place
+        on the draws of ``_draws``, reading D by slot; the weights are updated in place
         (``.numpy()`` shares the tensors' memory). The last minibatch's d_i, rho_i, c_i."""
         a, D = self.a, self.db.view()
         Fx, Fxn = self._features.refresh(self.db, self.plant)

@@ -18,10 +18,15 @@ applied, as the reference does: (a)-(c) add each sample's gradient into accumula
 networks take the sum; a minibatch of one steps the weights straight away, which is the same
 arithmetic (the gradient is the old weights' either way). The networks are core/kernels/
 packed_nets.py's (nets.py's arithmetic in a layout that vectorises; its docstring says why); the
-weights are copied into that layout at the start of a call and back at the end. The random
-draws (the reshuffled t_i), the gathering of X, X', u, r, ln phi_t, boot (``IRAWC._samples``)
-and the statistics stay in Python; the kernel only reads them. Buffers are allocated once per
-call, none in the per-sample loop. tests/test_kernels_irawc.py checks it against the reference.
+weights are copied into that layout at the start of a call and back at the end.
+
+D is read by slot, not gathered: for a drawn slot t, f(x_t) and f(x_t') are rows t of the
+features cache (core/algorithms/irawc.py ``SlotFeatures``), u_t, r_t, ln phi_t and the terminal
+flag come from D's own float32 arrays (promoted to float64 exactly, as the reference's
+``astype`` does), and boot = gamma, or 0 where x_t' is not acceptable, as in ``IRAWC._samples``.
+The random draws (the reshuffled t_i) and the statistics stay in Python. Buffers are allocated
+once per call, none in the per-sample loop. tests/test_kernels_irawc.py checks it against the
+reference.
 
 ``irawc_internal_loop`` runs an ArctanMLP actor (the cart-pole, MIMO) with phi = N(theta, C);
 ``lift_internal_loop`` the same steps with Robot Weightlifting's PD-blend actor (7.3.1) and
@@ -95,19 +100,20 @@ def bound_G(g: float, theta: float, low: float, high: float, c: float) -> float:
 @njit(cache=True, error_model="numpy")
 def irawc_internal_loop(
     pa: np.ndarray, pc: np.ndarray, sizes: np.ndarray, hyper: np.ndarray, C_inv: np.ndarray,
-    X: np.ndarray, u: np.ndarray, logp_old: np.ndarray, Xn: np.ndarray, r: np.ndarray,
-    boot: np.ndarray,
+    Fx: np.ndarray, Fxn: np.ndarray, U: np.ndarray, R: np.ndarray, LOGP: np.ndarray,
+    TERM: np.ndarray, idx: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Table 7.2 step 4 for the n drawn samples (rows of X, u, logp_old, Xn, r, boot), the
-    actor's flat weights ``pa`` and the critic's ``pc`` (ArctanMLP's layout) updated in place.
+    """Table 7.2 step 4 for the n drawn slots ``idx`` of D (f(x), f(x'), u, r, ln phi_t and the
+    terminal flag by slot), the actor's flat weights ``pa`` and the critic's ``pc``
+    (ArctanMLP's layout) updated in place.
 
     sizes = [n_in, M^theta, m, M^V, B]; hyper = [beta^V, beta^theta, b, theta_low, theta_high,
-    c of G, ln of N's normaliser]. Returns the last minibatch's d_i, rho_i and c_i.
+    c of G, ln of N's normaliser, gamma]. Returns the last minibatch's d_i, rho_i and c_i.
     """
     n_in, Ha, m, Hc, B = sizes[0], sizes[1], sizes[2], sizes[3], sizes[4]
     beta_c, beta_a, rho_b = hyper[0], hyper[1], hyper[2]
-    low, high, g_c, log_norm = hyper[3], hyper[4], hyper[5], hyper[6]
-    n = X.shape[0]
+    low, high, g_c, log_norm, gamma = hyper[3], hyper[4], hyper[5], hyper[6], hyper[7]
+    n = idx.shape[0]
     Wa, Wc = np.zeros(work_shape(n_in, Ha, m)), np.zeros(work_shape(n_in, Hc, 1))
     to_work(pa, n_in, Ha, m, Wa)
     to_work(pc, n_in, Hc, 1, Wc)
@@ -129,23 +135,24 @@ def irawc_internal_loop(
             Gc[:] = 0.0
             Ga[:] = 0.0
         for j in range(k):
-            i = s + j
-            forward(Wc, n_in, Hc, 1, X, i, Sc)  # V(x_i)
-            forward(Wa, n_in, Ha, m, X, i, Sa)  # theta(x_i)
+            i = idx[s + j]  # the slot t_i
+            forward(Wc, n_in, Hc, 1, Fx, i, Sc)  # V(x_i)
+            forward(Wa, n_in, Ha, m, Fx, i, Sa)  # theta(x_i)
             # rho_i = min(phi(u_i; theta(x_i)) / phi_i, b) (3.12), d rho/d theta = c_i q
-            lp = normal_log_prob(u, i, Sa, C_inv, log_norm, q)
-            rho[j], coef[j] = rho_and_grad_coef(lp, logp_old[i], rho_b)
+            lp = normal_log_prob(U, i, Sa, C_inv, log_norm, q)
+            rho[j], coef[j] = rho_and_grad_coef(lp, float(LOGP[i]), rho_b)
             # step 4(a): d_i = r + gamma V(x') - V(x), at the minibatch's weights
-            forward(Wc, n_in, Hc, 1, Xn, i, Sn)
-            d[j] = r[i] + boot[i] * Sn[OUT, 0] - Sc[OUT, 0]
+            forward(Wc, n_in, Hc, 1, Fxn, i, Sn)
+            boot = 0.0 if TERM[i] else gamma
+            d[j] = float(R[i]) + boot * Sn[OUT, 0] - Sc[OUT, 0]
             # step 4(b): critic along d_i rho_i dV/dw_V
             Sc[G, 0] = d[j] * rho[j]
-            backprop(Wc, n_in, Hc, 1, X, i, Sc, Tc, alpha_c)
+            backprop(Wc, n_in, Hc, 1, Fx, i, Sc, Tc, alpha_c)
             # step 4(c): G (7.1) applied to d_i d rho/d theta (spec-deviations 3), back-propagated
             dc = d[j] * coef[j]
             for o in range(m):
                 Sa[G, o] = bound_G(dc * q[o], Sa[OUT, o], low, high, g_c)
-            backprop(Wa, n_in, Ha, m, X, i, Sa, Ta, alpha_a)
+            backprop(Wa, n_in, Ha, m, Fx, i, Sa, Ta, alpha_a)
         if k > 1:  # the minibatch's summed steps, applied after all its samples
             add_scaled(Wc, Gc, beta_c)
             add_scaled(Wa, Ga, beta_a)
@@ -242,8 +249,8 @@ def label_log_prob(U: np.ndarray, i: int, S: np.ndarray, variance: float, jitter
 @njit(cache=True, error_model="numpy")
 def lift_internal_loop(
     pa: np.ndarray, pc: np.ndarray, sizes: np.ndarray, hyper: np.ndarray, C_inv: np.ndarray,
-    X: np.ndarray, u: np.ndarray, logp_old: np.ndarray, Xn: np.ndarray, r: np.ndarray,
-    boot: np.ndarray,
+    Fx: np.ndarray, Fxn: np.ndarray, U: np.ndarray, R: np.ndarray, LOGP: np.ndarray,
+    TERM: np.ndarray, idx: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``irawc_internal_loop`` for Robot Weightlifting (7.3): the same steps 4(a)-(c) with the
     PD-blend actor of 7.3.1 (39 parameters ``pa``, updated in place as they are) and, for the
@@ -252,13 +259,14 @@ def lift_internal_loop(
 
     sizes = [n_in, M^V, B, labelled]; hyper = [beta^V, beta^theta, b, theta_low, theta_high,
     c of G, ln of N's normaliser, the blend's divisor, its angle scale, sigma^2, phi^L's
-    jitter]. Returns the last minibatch's d_i, rho_i and c_i.
+    jitter, gamma]. Returns the last minibatch's d_i, rho_i and c_i.
     """
     n_in, Hc, B, labelled = sizes[0], sizes[1], sizes[2], sizes[3] == 1
     beta_c, beta_a, rho_b = hyper[0], hyper[1], hyper[2]
     low, high, g_c, log_norm = hyper[3], hyper[4], hyper[5], hyper[6]
     divisor, angle_scale, variance, jitter = hyper[7], hyper[8], hyper[9], hyper[10]
-    m, n = 21, X.shape[0]
+    gamma = hyper[11]
+    m, n = 21, idx.shape[0]
     Wc = np.zeros(work_shape(n_in, Hc, 1))
     to_work(pc, n_in, Hc, 1, Wc)
     Gc, Ga = np.zeros_like(Wc), np.zeros_like(pa)  # a minibatch's summed gradients
@@ -279,22 +287,23 @@ def lift_internal_loop(
             Gc[:] = 0.0
             Ga[:] = 0.0
         for j in range(k):
-            i = s + j
-            forward(Wc, n_in, Hc, 1, X, i, Sc)  # V(x_i)
-            w = blend_forward(pa, divisor, angle_scale, X, i, Sa)  # theta(x_i), 7.3.1
+            i = idx[s + j]  # the slot t_i
+            forward(Wc, n_in, Hc, 1, Fx, i, Sc)  # V(x_i)
+            w = blend_forward(pa, divisor, angle_scale, Fx, i, Sa)  # theta(x_i), 7.3.1
             # rho_i = min(phi(u_i; theta(x_i)) / phi_i, b) (3.12), d rho/d theta = c_i q;
             # the labelled family: phi^L(L_i; H_i, theta(x_i)) / phi^L_i (6.4)
             if labelled:
-                lp = label_log_prob(u, i, Sa, variance, jitter, T, q)
+                lp = label_log_prob(U, i, Sa, variance, jitter, T, q)
             else:
-                lp = normal_log_prob(u, i, Sa, C_inv, log_norm, q)
-            rho[j], coef[j] = rho_and_grad_coef(lp, logp_old[i], rho_b)
+                lp = normal_log_prob(U, i, Sa, C_inv, log_norm, q)
+            rho[j], coef[j] = rho_and_grad_coef(lp, float(LOGP[i]), rho_b)
             # step 4(a): d_i = r + gamma V(x') - V(x), at the minibatch's weights
-            forward(Wc, n_in, Hc, 1, Xn, i, Sn)
-            d[j] = r[i] + boot[i] * Sn[OUT, 0] - Sc[OUT, 0]
+            forward(Wc, n_in, Hc, 1, Fxn, i, Sn)
+            boot = 0.0 if TERM[i] else gamma
+            d[j] = float(R[i]) + boot * Sn[OUT, 0] - Sc[OUT, 0]
             # step 4(b): critic along d_i rho_i dV/dw_V
             Sc[G, 0] = d[j] * rho[j]
-            backprop(Wc, n_in, Hc, 1, X, i, Sc, Tc, alpha_c)
+            backprop(Wc, n_in, Hc, 1, Fx, i, Sc, Tc, alpha_c)
             # step 4(c): G (7.1) applied to d_i d rho/d theta (spec-deviations 3), back-propagated
             dc = d[j] * coef[j]
             for o in range(m):
@@ -322,18 +331,19 @@ def fits(actor: object, dist: object) -> bool:
         or (isinstance(labels, PDLabelDensity) and labels.n == 2))
 
 
-def run(algo, X: np.ndarray, u: np.ndarray, logp_old: np.ndarray, Xn: np.ndarray,
-        r: np.ndarray, boot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Table 7.2 step 4 over the drawn samples for the IRAWC ``algo`` (its actor and phi
-    ``fits``), the weights updated in place (``tensor.numpy()`` shares the tensors' memory);
-    the last minibatch's d_i, rho_i, c_i."""
+def run(algo, Fx: np.ndarray, Fxn: np.ndarray, U: np.ndarray, R: np.ndarray, LOGP: np.ndarray,
+        TERM: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Table 7.2 step 4 over the drawn slots ``idx`` of D for the IRAWC ``algo`` (its actor and
+    phi ``fits``), the weights updated in place (``tensor.numpy()`` shares the tensors'
+    memory); the last minibatch's d_i, rho_i, c_i."""
     a, actor, critic, dist = algo.a, algo.actor, algo.critic, algo.dist
     steps = [a.beta_critic, a.beta_actor, a.rho_b, a.theta_low, a.theta_high, a.g_c]
     if isinstance(actor, ArctanMLP):
         return irawc_internal_loop(
             actor.params.numpy(), critic.params.numpy(),
             np.array([actor.n_in, actor.n_hidden, actor.n_out, critic.n_hidden, a.minibatch]),
-            np.array([*steps, dist.log_norm]), dist.C_inv.numpy(), X, u, logp_old, Xn, r, boot)
+            np.array([*steps, dist.log_norm, a.gamma]), dist.C_inv.numpy(),
+            Fx, Fxn, U, R, LOGP, TERM, idx)
     labels = getattr(dist, "density", None)
     if labels is not None:  # phi^L: its sigma^2 and jitter; N's C^-1 and normaliser unused
         C_inv, normal = np.zeros((1, 1)), [0.0, labels.variance, labels.jitter]
@@ -342,5 +352,5 @@ def run(algo, X: np.ndarray, u: np.ndarray, logp_old: np.ndarray, Xn: np.ndarray
     return lift_internal_loop(
         actor.params.numpy(), critic.params.numpy(),
         np.array([critic.n_in, critic.n_hidden, a.minibatch, int(labels is not None)]),
-        np.array([*steps, normal[0], actor.divisor, actor.angle_scale, *normal[1:]]),
-        C_inv, X, u, logp_old, Xn, r, boot)
+        np.array([*steps, normal[0], actor.divisor, actor.angle_scale, *normal[1:], a.gamma]),
+        C_inv, Fx, Fxn, U, R, LOGP, TERM, idx)
