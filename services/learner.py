@@ -39,6 +39,15 @@ from irl.services.store import LearnerStore, run_files
 CHUNK_S = 1e-3  # realtime: about this much internal-loop work between polls of the inbox
 
 
+def chunk_size(minibatch: int, rate: float) -> int:
+    """Sample updates per realtime ``update`` call: whole minibatches, about ``CHUNK_S`` of
+    work at ``rate`` (updates/s over the last second), at least one minibatch. A call and its
+    poll cost ~10 us and the compiled per-sample loop does a sample update in ~1 us, so a
+    chunk of one minibatch (1) would spend most of the CPU around the loop; ~1 ms keeps a new
+    transition waiting at most about that. The one-step algorithms have no minibatch: 1."""
+    return minibatch * max(1, int(rate * CHUNK_S) // minibatch)
+
+
 def run(cfg: RunConfig) -> None:
     log = setup_logging("learner")
     stop = StopFlag()
@@ -218,13 +227,8 @@ class Learner:
                 self.checkpoint()
 
     def chunk(self) -> int:
-        """Realtime: the sample updates of one ``update`` call between polls of the inbox, in
-        whole minibatches: about ``CHUNK_S`` of work at the rate measured over the last second,
-        at least one minibatch. A call and its poll cost ~10 us and the compiled per-sample
-        loop does a sample update in ~1 us, so a chunk of one minibatch (1) would spend most of
-        the CPU around the loop; ~1 ms keeps a new transition waiting at most about that."""
-        B = getattr(self.cfg.algorithm, "minibatch", 1)  # the one-step algorithms: 1
-        return B * max(1, int(self.rate * CHUNK_S) // B)
+        """Realtime: the sample updates of one ``update`` call between polls of the inbox."""
+        return chunk_size(getattr(self.cfg.algorithm, "minibatch", 1), self.rate)
 
     # -- the steps both clocks share --------------------------------------------------------
     def accept(self, msg: TransitionMsg) -> list[tuple[TransitionMsg, Transition]]:

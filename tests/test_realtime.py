@@ -36,3 +36,28 @@ def test_realtime_period_holds_with_the_learner_busy(tmp_path):
     assert not any(s.action_missed for s in states)
     assert states[-1].deadline_misses == 0
     assert np.median(upd) >= 100  # the learner really was busy learning meanwhile
+
+
+@pytest.mark.realtime
+def test_realtime_one_step_algorithm_learns_every_step(tmp_path):
+    # RAWC has no minibatch: the realtime learner's chunk must not need one (it once did, and
+    # the learner died at its first update, restarted by the supervisor, and learned nothing).
+    cfg = launch_config(tmp_path, "rt-rawc", profile="cartpole-rawc", **{
+        "clock": "realtime", "stop.duration_s": 3.0, "stop.trials": CLEAR,
+        "stop.average": CLEAR})
+    res = launch(cfg, quiet=True)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    tr = [m for _t, m in iter_messages(res.recording, {"explorer/transition"})]
+    stats = [m for _t, m in iter_messages(res.recording, {"learner/stats"})]
+    assert len(tr) >= 20
+    assert stats[-1].total_updates >= len(tr) - 1  # one update per step (the last may be due)
+
+
+def test_realtime_chunks_are_whole_minibatches_of_about_a_millisecond():
+    from irl.services.learner import chunk_size
+
+    assert chunk_size(1, 0.0) == 1  # no rate measured yet: one minibatch
+    assert chunk_size(32, 0.0) == 32
+    assert chunk_size(1, 1_000_000.0) == 1000  # the compiled per-sample loop: ~1 ms of work
+    assert chunk_size(32, 1_000_000.0) == 992
+    assert chunk_size(32, 3_000.0) == 32  # torch, per sample: never less than a minibatch
