@@ -40,13 +40,17 @@ class NormalDistribution:
         self.dim = dim
         self.C = C
         self.L = L
+        self._l00 = float(L[0, 0])
         self.C_inv = torch.tensor(np.linalg.inv(C), dtype=DTYPE)
         _sign, logdet = np.linalg.slogdet(C)
         self.log_norm = -0.5 * (dim * math.log(2.0 * math.pi) + logdet)
 
     def sample(self, theta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """u ~ N(theta, C) for one theta of shape (m,)."""
-        return np.asarray(theta) + self.L @ rng.standard_normal(self.dim)
+        z = rng.standard_normal(self.dim)
+        if self.dim == 1:  # L @ z is then the one product L_00 z_0, without matmul's ~1.5 us
+            return np.asarray(theta) + self._l00 * z
+        return np.asarray(theta) + self.L @ z
 
     def log_prob(self, u: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
         diff = u - theta

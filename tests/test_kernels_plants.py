@@ -262,3 +262,16 @@ def test_cartpole_features_equal_the_stacked_formula(dtype):
         got = plant.features(s)
         assert got.dtype == want.dtype and got.shape == want.shape
         np.testing.assert_array_equal(got, want)
+
+
+def test_cartpole_features_of_one_state_compiled_equal_numpy():
+    """One float64 state's features go through the compiled kernel (libm's sin and cos): bit
+    for bit numpy's batch formula, over states across many turns of the pole."""
+    rng = np.random.default_rng(13)
+    plant = CartPoleSwingUp()
+    S = rng.normal(0.0, 3.0, (5000, 4))
+    S[:, 2] = rng.uniform(-200.0, 200.0, 5000)
+    want = np.stack([S[:, 0], S[:, 1], np.sin(S[:, 2]), np.cos(S[:, 2]), S[:, 3]],
+                    axis=-1) / plant.FEATURE_SCALE
+    got = np.array([plant.features(s) for s in S])
+    np.testing.assert_array_equal(got, want)

@@ -9,6 +9,7 @@ two sides in step: a change to a formula in core/plants/*.py belongs here too.
 
 * cart-pole (B.1, spec-deviations 1): ``cartpole_integrate`` is ``cartpole.integrate``,
   RK4 sub-steps with the friction sign and the split at a reversal of z_dot;
+  ``cartpole_features`` the features of one state (7.2.1);
 * weightlifting (B.2, 7.3.1): ``lift_integrate`` is ``Weightlifting.integrate``, the digital
   PD law (7.2) at every tick, clipped, held over the tick while RK4 integrates B.2;
 * MIMO (B.3, 7.4): ``mimo_step`` is the arithmetic of ``NarendraMIMO.step``, the control
@@ -110,6 +111,18 @@ def cartpole_integrate(state: np.ndarray, F: float, prm: np.ndarray, dt: float, 
             left -= hi
             reversals += 1
     out[0], out[1], out[2], out[3] = z, zd, w, wd
+
+
+@njit(cache=True)
+def cartpole_features(state: np.ndarray, scale: np.ndarray, out: np.ndarray) -> None:
+    """cartpole.features of one state into ``out`` (5,): [z, z_dot, sin omega, cos omega,
+    omega_dot] / FEATURE_SCALE (7.2.1), the same libm sin and cos and the same divisions (a
+    one-row numpy call costs ~6 us in overhead, and the runner makes one a step)."""
+    out[0] = state[0] / scale[0]
+    out[1] = state[1] / scale[1]
+    out[2] = math.sin(state[2]) / scale[2]
+    out[3] = math.cos(state[2]) / scale[3]
+    out[4] = state[3] / scale[4]
 
 
 # --- Robot Weightlifting, B.2 and 7.3.1 -----------------------------------------------------

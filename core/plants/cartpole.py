@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from pydantic import ConfigDict
 
-from irl.core.kernels.plants import CARTPOLE_PARAMS, cartpole_integrate
+from irl.core.kernels.plants import CARTPOLE_PARAMS, cartpole_features, cartpole_integrate
 from irl.core.plants.base import Plant, StepResult
 
 
@@ -146,6 +146,7 @@ class CartPoleSwingUp(Plant):
         self._prm = np.array([getattr(self.p, f) for f in CARTPOLE_PARAMS])
         if self.compiled:  # compile (or load from numba's cache) now, not in a timed period
             cartpole_integrate(self.state, 0.0, self._prm, float(self.dt), 1, np.empty(4))
+            cartpole_features(self.state, self.FEATURE_SCALE, np.empty(5))
 
     def reset(self, *, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is not None:
@@ -188,7 +189,14 @@ class CartPoleSwingUp(Plant):
         """[z, z_dot, sin omega, cos omega, omega_dot] / FEATURE_SCALE (7.2.1).
 
         Filled into one array rather than np.stack-ed: the same values (the same np.sin and
-        np.cos calls, the same dtype) at half the cost, called twice per control step."""
+        np.cos calls, the same dtype) at half the cost, called twice per control step. One
+        float64 state goes through core/kernels/plants.cartpole_features (libm's sin and cos,
+        as numpy's; tests/test_kernels_plants.py checks them equal)."""
+        if (self.compiled and type(states) is np.ndarray and states.shape == (4,)
+                and states.dtype == np.float64):
+            f = np.empty(5)
+            cartpole_features(states, self.FEATURE_SCALE, f)
+            return f
         s = np.asarray(states)
         sin_w, cos_w = np.sin(s[..., 2]), np.cos(s[..., 2])
         f = np.empty((*s.shape[:-1], 5), dtype=np.result_type(s.dtype, sin_w.dtype))
