@@ -23,13 +23,13 @@ per internal-loop call by ``_samples`` and sliced into minibatches. IRAWC(lambda
 ``algorithm.backend = "numba"``: the same internal loop in one compiled call per ``update``
 (core/kernels/irawc.py, steps (a)-(c) as above, tested equal in tests/test_kernels_irawc.py):
 the draws and the statistics stay here. The kernel reads D by slot instead of taking gathered
-``Samples``: f(x) and f(x') of every five come from ``SlotFeatures``, computed once per five
-rather than once per draw (gathering and computing the features of each draw cost 0.4 us, a
-third of a sample update). ``_draws`` (what the kernel reads beside D) and ``_update_numba``
-are the methods a subclass with another step 4(a) overrides. The kernels take an ArctanMLP actor
-or the lift's PD blend (7.3.1), with phi = N(theta, C) or the labelled family's phi^L (6.4):
-anything else with backend numba is an error at construction (``_check_numba``), never a silent
-fall back to torch.
+``Samples``: from ``SlotFeatures``, f(x), f(x') and the rest of every five as two float64 rows,
+computed once per five rather than once per draw (gathering and computing the features of each
+draw cost 0.4 us, a third of a sample update). ``_draws`` (what the kernel reads beside D)
+and ``_update_numba`` are the methods a subclass with another step 4(a) overrides. The kernels
+take an ArctanMLP actor or the lift's PD blend (7.3.1), with phi = N(theta, C) or the labelled
+family's phi^L (6.4): anything else with backend numba is an error at construction
+(``_check_numba``), never a silent fall back to torch.
 """
 
 from __future__ import annotations
@@ -107,26 +107,37 @@ class Reshuffler(Stateful):
 
 
 class SlotFeatures:
-    """f(x) and f(x') (float64) of every slot of D, for the numba path: computed once per five,
+    """What a draw of slot t reads from D, as float64 rows, for the numba kernels: ``x[t]`` is
+    f(x_t) and ``after[t]`` is [f(x_t'), u_t, r_t, ln phi_t, boot_t] (boot = gamma, or 0 where
+    x_t' is not acceptable: ``IRAWC._samples``'s numbers, row by row). Computed once per five,
     in one batch per internal-loop call for the slots stored since the last, instead of once
-    per draw. The same function of the same stored floats as ``IRAWC._samples`` computes, row
-    by row. Derived from D, so not checkpointed: every slot is recomputed after a load."""
+    per draw; and two rows rather than six columns of D, since the draws are random over D and
+    each array read is a cache miss of its own. Derived from D, so not checkpointed: every slot
+    is recomputed after a load."""
 
-    def __init__(self, dim: int) -> None:
-        self.x, self.x_next = np.empty((0, dim)), np.empty((0, dim))
+    def __init__(self, dim: int, action_dim: int, gamma: float) -> None:
+        self.dim, self.gamma = dim, gamma
+        self.x, self.after = np.empty((0, dim)), np.empty((0, dim + action_dim + 3))
         self.stale: set[int] = set()  # slots whose five changed since the last refresh
 
     def refresh(self, db: TransitionDatabase, plant) -> tuple[np.ndarray, np.ndarray]:
         if len(self.x) < db.capacity:  # D grew: so do the tables (stale rows are recomputed)
-            grow = np.empty((db.capacity - len(self.x), self.x.shape[1]))
-            self.x, self.x_next = np.vstack((self.x, grow)), np.vstack((self.x_next, grow))
+            n = db.capacity - len(self.x)
+            self.x = np.vstack((self.x, np.empty((n, self.x.shape[1]))))
+            self.after = np.vstack((self.after, np.empty((n, self.after.shape[1]))))
         if self.stale:
             idx = np.fromiter(self.stale, dtype=np.int64, count=len(self.stale))
             self.stale.clear()
-            D = db.view()  # only x and x' are read: a whole ``gather`` costs more than both
+            D, f = db.view(), self.dim
+            m = D.u.shape[1]
             self.x[idx] = plant.features(D.x[idx].astype(np.float64))
-            self.x_next[idx] = plant.features(D.x_next[idx].astype(np.float64))
-        return self.x, self.x_next
+            a = self.after  # float32 columns go in exactly, as astype(np.float64) has them
+            a[idx, :f] = plant.features(D.x_next[idx].astype(np.float64))
+            a[idx, f : f + m] = D.u[idx]
+            a[idx, f + m] = D.r[idx]
+            a[idx, f + m + 1] = D.logphi[idx]
+            a[idx, f + m + 2] = np.where(D.terminal[idx], 0.0, self.gamma)
+        return self.x, self.after
 
 
 class IRAWC(Algorithm):
@@ -141,7 +152,7 @@ class IRAWC(Algorithm):
         self._features: SlotFeatures | None = None  # the numba path's f(x), f(x') by slot
         if self.a.backend == "numba":
             self._check_numba()  # after _database: the labelled family swaps phi there
-            self._features = SlotFeatures(plant.feature_dim)
+            self._features = SlotFeatures(plant.feature_dim, self.db.action_dim, self.a.gamma)
 
     def _check_numba(self) -> None:
         """The compiled internal loops (core/kernels/irawc.py) run an ArctanMLP actor or the
@@ -255,6 +266,4 @@ class IRAWC(Algorithm):
         """Steps 4(a)-(c) for every minibatch of the drawn slots ``idx`` in one compiled call
         that reads D by slot, the weights updated in place (``.numpy()`` shares the tensors'
         memory); returns the last minibatch's d_i, rho_i and c_i, as ``_minibatch`` does."""
-        Fx, Fxn = self._features.refresh(self.db, self.plant)
-        D = self.db.view()
-        return kernel.run(self, Fx, Fxn, D.u, D.r, D.logphi, D.terminal, idx)
+        return kernel.run(self, *self._features.refresh(self.db, self.plant), idx)

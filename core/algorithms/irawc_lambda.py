@@ -366,15 +366,15 @@ class IRAWCLambda(IRAWC):
         """Steps 4(a)-(c) of every minibatch in one compiled call (core/kernels/irawc_lambda.py)
         on the draws of ``_draws``, reading D by slot; the weights are updated in place
         (``.numpy()`` shares the tensors' memory). The last minibatch's d_i, rho_i, c_i."""
-        a, D = self.a, self.db.view()
-        Fx, Fxn = self._features.refresh(self.db, self.plant)
+        a = self.a
+        Fx, After = self._features.refresh(self.db, self.plant)
         return irawc_lambda_internal_loop(
             self.actor.params.numpy(), self.critic.params.numpy(),
             np.array([self.actor.n_in, self.actor.n_hidden, self.actor.n_out,
                       self.critic.n_hidden, a.minibatch]),
             np.array([a.beta_critic, a.beta_actor, a.rho_b, a.theta_low, a.theta_high, a.g_c,
                       self.dist.log_norm, a.gamma, a.lambda_max, a.upsilon_max]),
-            self.dist.C_inv.numpy(), Fx, Fxn, D.u, D.r, D.logphi, D.terminal, self.successor,
+            self.dist.C_inv.numpy(), Fx, After, self.successor,
             mb.idx, mb.depth, mb.xi)
 
     def estimate(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

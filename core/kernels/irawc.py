@@ -20,10 +20,10 @@ arithmetic (the gradient is the old weights' either way). The networks are core/
 packed_nets.py's (nets.py's arithmetic in a layout that vectorises; its docstring says why); the
 weights are copied into that layout at the start of a call and back at the end.
 
-D is read by slot, not gathered: for a drawn slot t, f(x_t) and f(x_t') are rows t of the
-features cache (core/algorithms/irawc.py ``SlotFeatures``), u_t, r_t, ln phi_t and the terminal
-flag come from D's own float32 arrays (promoted to float64 exactly, as the reference's
-``astype`` does), and boot = gamma, or 0 where x_t' is not acceptable, as in ``IRAWC._samples``.
+D is read by slot, not gathered: for a drawn slot t, ``Fx[t]`` is f(x_t) and ``After[t]`` is
+[f(x_t'), u_t, r_t, ln phi_t, boot_t] (core/algorithms/irawc.py ``SlotFeatures``: D's float32
+values promoted to float64 exactly, as the reference's ``astype`` does, and boot = gamma, or 0
+where x_t' is not acceptable, as in ``IRAWC._samples``).
 The random draws (the reshuffled t_i) and the statistics stay in Python. Buffers are allocated
 once per call, none in the per-sample loop. tests/test_kernels_irawc.py checks it against the
 reference.
@@ -60,9 +60,10 @@ from irl.core.labels import PDLabelDensity
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def normal_log_prob(U: np.ndarray, i: int, S: np.ndarray, C_inv: np.ndarray, log_norm: float,
-                    q: np.ndarray) -> float:
-    """ln phi(u; theta) of N(theta, C) (3.31) at u = U[i], theta = S[OUT] (the actor's output),
+def normal_log_prob(U: np.ndarray, i: int, c0: int, S: np.ndarray, C_inv: np.ndarray,
+                    log_norm: float, q: np.ndarray) -> float:
+    """ln phi(u; theta) of N(theta, C) (3.31) at u = U[i, c0:c0 + m], theta = S[OUT] (the
+    actor's output),
     and q = C^-1 (u - theta) = d ln phi/d theta (section 4.5) written into q:
     NormalDistribution.log_prob and grad_log_prob together."""
     m = C_inv.shape[0]
@@ -70,9 +71,9 @@ def normal_log_prob(U: np.ndarray, i: int, S: np.ndarray, C_inv: np.ndarray, log
     for j in range(m):
         t = 0.0
         for k in range(m):  # (u - theta) @ C^-1, as the reference multiplies (C^-1 symmetric)
-            t += (U[i, k] - S[OUT, k]) * C_inv[k, j]
+            t += (U[i, c0 + k] - S[OUT, k]) * C_inv[k, j]
         q[j] = t
-        s += t * (U[i, j] - S[OUT, j])
+        s += t * (U[i, c0 + j] - S[OUT, j])
     return log_norm - 0.5 * s
 
 
@@ -100,20 +101,20 @@ def bound_G(g: float, theta: float, low: float, high: float, c: float) -> float:
 @njit(cache=True, error_model="numpy")
 def irawc_internal_loop(
     pa: np.ndarray, pc: np.ndarray, sizes: np.ndarray, hyper: np.ndarray, C_inv: np.ndarray,
-    Fx: np.ndarray, Fxn: np.ndarray, U: np.ndarray, R: np.ndarray, LOGP: np.ndarray,
-    TERM: np.ndarray, idx: np.ndarray,
+    Fx: np.ndarray, After: np.ndarray, idx: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Table 7.2 step 4 for the n drawn slots ``idx`` of D (f(x), f(x'), u, r, ln phi_t and the
-    terminal flag by slot), the actor's flat weights ``pa`` and the critic's ``pc``
-    (ArctanMLP's layout) updated in place.
+    """Table 7.2 step 4 for the n drawn slots ``idx`` of D (rows of Fx, After: the module
+    docstring), the actor's flat weights ``pa`` and the critic's ``pc`` (ArctanMLP's layout)
+    updated in place.
 
     sizes = [n_in, M^theta, m, M^V, B]; hyper = [beta^V, beta^theta, b, theta_low, theta_high,
-    c of G, ln of N's normaliser, gamma]. Returns the last minibatch's d_i, rho_i and c_i.
+    c of G, ln of N's normaliser]. Returns the last minibatch's d_i, rho_i and c_i.
     """
     n_in, Ha, m, Hc, B = sizes[0], sizes[1], sizes[2], sizes[3], sizes[4]
     beta_c, beta_a, rho_b = hyper[0], hyper[1], hyper[2]
-    low, high, g_c, log_norm, gamma = hyper[3], hyper[4], hyper[5], hyper[6], hyper[7]
+    low, high, g_c, log_norm = hyper[3], hyper[4], hyper[5], hyper[6]
     n = idx.shape[0]
+    c_r = n_in + m  # After's columns: f(x') [0, n_in), u [n_in, c_r), r, ln phi_t, boot
     Wa, Wc = np.zeros(work_shape(n_in, Ha, m)), np.zeros(work_shape(n_in, Hc, 1))
     to_work(pa, n_in, Ha, m, Wa)
     to_work(pc, n_in, Hc, 1, Wc)
@@ -139,12 +140,11 @@ def irawc_internal_loop(
             forward(Wc, n_in, Hc, 1, Fx, i, Sc)  # V(x_i)
             forward(Wa, n_in, Ha, m, Fx, i, Sa)  # theta(x_i)
             # rho_i = min(phi(u_i; theta(x_i)) / phi_i, b) (3.12), d rho/d theta = c_i q
-            lp = normal_log_prob(U, i, Sa, C_inv, log_norm, q)
-            rho[j], coef[j] = rho_and_grad_coef(lp, float(LOGP[i]), rho_b)
+            lp = normal_log_prob(After, i, n_in, Sa, C_inv, log_norm, q)
+            rho[j], coef[j] = rho_and_grad_coef(lp, After[i, c_r + 1], rho_b)
             # step 4(a): d_i = r + gamma V(x') - V(x), at the minibatch's weights
-            forward(Wc, n_in, Hc, 1, Fxn, i, Sn)
-            boot = 0.0 if TERM[i] else gamma
-            d[j] = float(R[i]) + boot * Sn[OUT, 0] - Sc[OUT, 0]
+            forward(Wc, n_in, Hc, 1, After, i, Sn)  # V(x'_i): After's first n_in columns
+            d[j] = After[i, c_r] + After[i, c_r + 2] * Sn[OUT, 0] - Sc[OUT, 0]
             # step 4(b): critic along d_i rho_i dV/dw_V
             Sc[G, 0] = d[j] * rho[j]
             backprop(Wc, n_in, Hc, 1, Fx, i, Sc, Tc, alpha_c)
@@ -191,9 +191,10 @@ def blend_backprop(w: float, S: np.ndarray, out: np.ndarray, alpha: float) -> No
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def label_log_prob(U: np.ndarray, i: int, S: np.ndarray, variance: float, jitter: float,
-                   T: np.ndarray, q: np.ndarray) -> float:
-    """ln phi^L(L; H, theta) of 6.4 for the stored [L, H] = U[i] (two instants: L (6), H (12)),
+def label_log_prob(U: np.ndarray, i: int, c0: int, S: np.ndarray, variance: float,
+                   jitter: float, T: np.ndarray, q: np.ndarray) -> float:
+    """ln phi^L(L; H, theta) of 6.4 for the stored [L, H] = U[i, c0:c0 + 18] (two instants: L
+    (6), H (12)),
     theta = S[OUT], and q = d ln phi^L / d theta (core/labels.PDLabelDensity with n = 2):
 
       z_a = [1, alpha_a, alpha_dot_a],  M = Z Z^T + jitter (1 + tr M) I,  E = L - Z Gains^T,
@@ -206,7 +207,7 @@ def label_log_prob(U: np.ndarray, i: int, S: np.ndarray, variance: float, jitter
     for a in range(2):
         T[a, 0] = 1.0
         for c in range(6):
-            T[a, 1 + c] = U[i, 6 + 6 * a + c]
+            T[a, 1 + c] = U[i, c0 + 6 + 6 * a + c]
     m00, m01, m11 = 0.0, 0.0, 0.0
     for c in range(7):
         m00 += T[0, c] * T[0, c]
@@ -222,7 +223,7 @@ def label_log_prob(U: np.ndarray, i: int, S: np.ndarray, variance: float, jitter
                 s -= S[OUT, 3 + 3 * r + c] * T[a, 1 + c]  # -K_p alpha_a
             for c in range(3):
                 s -= S[OUT, 12 + 3 * r + c] * T[a, 4 + c]  # -K_v alpha_dot_a
-            T[2 + a, r] = U[i, 3 * a + r] - s
+            T[2 + a, r] = U[i, c0 + 3 * a + r] - s
     # M = P^T L U: pivot on the larger of M's first column (row 1 only if strictly larger)
     swap = abs(m01) > abs(m00)
     u00, u01, other0, other1 = (m01, m11, m00, m01) if swap else (m00, m01, m01, m11)
@@ -249,8 +250,7 @@ def label_log_prob(U: np.ndarray, i: int, S: np.ndarray, variance: float, jitter
 @njit(cache=True, error_model="numpy")
 def lift_internal_loop(
     pa: np.ndarray, pc: np.ndarray, sizes: np.ndarray, hyper: np.ndarray, C_inv: np.ndarray,
-    Fx: np.ndarray, Fxn: np.ndarray, U: np.ndarray, R: np.ndarray, LOGP: np.ndarray,
-    TERM: np.ndarray, idx: np.ndarray,
+    Fx: np.ndarray, After: np.ndarray, idx: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``irawc_internal_loop`` for Robot Weightlifting (7.3): the same steps 4(a)-(c) with the
     PD-blend actor of 7.3.1 (39 parameters ``pa``, updated in place as they are) and, for the
@@ -259,14 +259,14 @@ def lift_internal_loop(
 
     sizes = [n_in, M^V, B, labelled]; hyper = [beta^V, beta^theta, b, theta_low, theta_high,
     c of G, ln of N's normaliser, the blend's divisor, its angle scale, sigma^2, phi^L's
-    jitter, gamma]. Returns the last minibatch's d_i, rho_i and c_i.
+    jitter]. Returns the last minibatch's d_i, rho_i and c_i.
     """
     n_in, Hc, B, labelled = sizes[0], sizes[1], sizes[2], sizes[3] == 1
     beta_c, beta_a, rho_b = hyper[0], hyper[1], hyper[2]
     low, high, g_c, log_norm = hyper[3], hyper[4], hyper[5], hyper[6]
     divisor, angle_scale, variance, jitter = hyper[7], hyper[8], hyper[9], hyper[10]
-    gamma = hyper[11]
     m, n = 21, idx.shape[0]
+    c_r = After.shape[1] - 3  # After's columns: f(x') [0, n_in), u [n_in, c_r), r, ln phi_t, boot
     Wc = np.zeros(work_shape(n_in, Hc, 1))
     to_work(pc, n_in, Hc, 1, Wc)
     Gc, Ga = np.zeros_like(Wc), np.zeros_like(pa)  # a minibatch's summed gradients
@@ -293,14 +293,13 @@ def lift_internal_loop(
             # rho_i = min(phi(u_i; theta(x_i)) / phi_i, b) (3.12), d rho/d theta = c_i q;
             # the labelled family: phi^L(L_i; H_i, theta(x_i)) / phi^L_i (6.4)
             if labelled:
-                lp = label_log_prob(U, i, Sa, variance, jitter, T, q)
+                lp = label_log_prob(After, i, n_in, Sa, variance, jitter, T, q)
             else:
-                lp = normal_log_prob(U, i, Sa, C_inv, log_norm, q)
-            rho[j], coef[j] = rho_and_grad_coef(lp, float(LOGP[i]), rho_b)
+                lp = normal_log_prob(After, i, n_in, Sa, C_inv, log_norm, q)
+            rho[j], coef[j] = rho_and_grad_coef(lp, After[i, c_r + 1], rho_b)
             # step 4(a): d_i = r + gamma V(x') - V(x), at the minibatch's weights
-            forward(Wc, n_in, Hc, 1, Fxn, i, Sn)
-            boot = 0.0 if TERM[i] else gamma
-            d[j] = float(R[i]) + boot * Sn[OUT, 0] - Sc[OUT, 0]
+            forward(Wc, n_in, Hc, 1, After, i, Sn)  # V(x'_i): After's first n_in columns
+            d[j] = After[i, c_r] + After[i, c_r + 2] * Sn[OUT, 0] - Sc[OUT, 0]
             # step 4(b): critic along d_i rho_i dV/dw_V
             Sc[G, 0] = d[j] * rho[j]
             backprop(Wc, n_in, Hc, 1, Fx, i, Sc, Tc, alpha_c)
@@ -331,19 +330,18 @@ def fits(actor: object, dist: object) -> bool:
         or (isinstance(labels, PDLabelDensity) and labels.n == 2))
 
 
-def run(algo, Fx: np.ndarray, Fxn: np.ndarray, U: np.ndarray, R: np.ndarray, LOGP: np.ndarray,
-        TERM: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Table 7.2 step 4 over the drawn slots ``idx`` of D for the IRAWC ``algo`` (its actor and
-    phi ``fits``), the weights updated in place (``tensor.numpy()`` shares the tensors'
-    memory); the last minibatch's d_i, rho_i, c_i."""
+def run(algo, Fx: np.ndarray, After: np.ndarray,
+        idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Table 7.2 step 4 over the drawn slots ``idx`` of D (``SlotFeatures``' Fx, After) for the
+    IRAWC ``algo`` (its actor and phi ``fits``), the weights updated in place
+    (``tensor.numpy()`` shares the tensors' memory); the last minibatch's d_i, rho_i, c_i."""
     a, actor, critic, dist = algo.a, algo.actor, algo.critic, algo.dist
     steps = [a.beta_critic, a.beta_actor, a.rho_b, a.theta_low, a.theta_high, a.g_c]
     if isinstance(actor, ArctanMLP):
         return irawc_internal_loop(
             actor.params.numpy(), critic.params.numpy(),
             np.array([actor.n_in, actor.n_hidden, actor.n_out, critic.n_hidden, a.minibatch]),
-            np.array([*steps, dist.log_norm, a.gamma]), dist.C_inv.numpy(),
-            Fx, Fxn, U, R, LOGP, TERM, idx)
+            np.array([*steps, dist.log_norm]), dist.C_inv.numpy(), Fx, After, idx)
     labels = getattr(dist, "density", None)
     if labels is not None:  # phi^L: its sigma^2 and jitter; N's C^-1 and normaliser unused
         C_inv, normal = np.zeros((1, 1)), [0.0, labels.variance, labels.jitter]
@@ -352,5 +350,5 @@ def run(algo, Fx: np.ndarray, Fxn: np.ndarray, U: np.ndarray, R: np.ndarray, LOG
     return lift_internal_loop(
         actor.params.numpy(), critic.params.numpy(),
         np.array([critic.n_in, critic.n_hidden, a.minibatch, int(labels is not None)]),
-        np.array([*steps, normal[0], actor.divisor, actor.angle_scale, *normal[1:], a.gamma]),
-        C_inv, Fx, Fxn, U, R, LOGP, TERM, idx)
+        np.array([*steps, normal[0], actor.divisor, actor.angle_scale, *normal[1:]]),
+        C_inv, Fx, After, idx)

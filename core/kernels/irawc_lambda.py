@@ -14,12 +14,12 @@ minibatch's weights:
   (c) w_theta += beta^theta dtheta(x_i)/dw_theta G(d_i d rho_i/d theta, theta(x_i))     (7.1)
 
 What differs from the torch path, and why it gives the same numbers:
-- D is read by slot, not gathered: f(x) and f(x') of every slot come from a cache computed once
-  per five (IRAWCLambda's ``SlotFeatures``), u, r, ln phi_t, the terminal flag from D's own
-  float32 arrays (promoted to float64 exactly, as ``astype`` does), and the chain from the
-  successor links. The draws (t_i, the levels G, the xi's) are made in Python from the
-  algorithm's Generator, in the order and sizes of ``_samples``; ``chain_depth`` below is its
-  walk that finds how deep each draw may go (the number of xi's it draws).
+- D is read by slot, not gathered: f(x), f(x'), u, r, ln phi_t and boot of every slot come from
+  two float64 rows computed once per five (IRAWC's ``SlotFeatures``; D's float32 values promoted
+  exactly, as ``astype`` does), and the chain from the successor links. The draws (t_i, the
+  levels G, the xi's) are made in Python from the algorithm's Generator, in the order and sizes
+  of ``_samples``; ``chain_depth`` below is its walk that finds how deep each draw may go (the
+  number of xi's it draws).
 - The recursion is walked level by level, and V and rho of a level it does not reach are not
   evaluated (the torch path evaluates them and multiplies them by zero). The lambdas are
   ``lambda_sequence``'s closed form, one level at a time: c^k, b^k with every earlier lambda at
@@ -83,15 +83,15 @@ def lambda_k(c: float, b: float, step: float, lam_max: float, ups_max: float) ->
 @njit(cache=True, error_model="numpy")
 def irawc_lambda_internal_loop(
     pa: np.ndarray, pc: np.ndarray, sizes: np.ndarray, hyper: np.ndarray, C_inv: np.ndarray,
-    Fx: np.ndarray, Fxn: np.ndarray, U: np.ndarray, R: np.ndarray, logphi: np.ndarray,
-    terminal: np.ndarray, successor: np.ndarray,
+    Fx: np.ndarray, After: np.ndarray, successor: np.ndarray,
     idx: np.ndarray, depth: np.ndarray, xi: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Steps 4(a)-(c) for the draws t_i = idx, the actor's flat weights ``pa`` and the critic's
     ``pc`` (ArctanMLP's layout) updated in place. Returns the last minibatch's d_i, rho_i, c_i.
 
-    D by slot: Fx, Fxn the features of x, x'; U, R, logphi, terminal D's columns; successor the
-    links of (6.14). The draws: depth[i] the deepest level draw i may reach (``chain_depth``),
+    D by slot: Fx[t] = f(x_t), After[t] = [f(x_t'), u_t, r_t, ln phi_t, boot_t] (IRAWC's
+    ``SlotFeatures``, boot = gamma or 0 where x_t' is not acceptable); successor the links of
+    (6.14). The draws: depth[i] the deepest level draw i may reach (``chain_depth``),
     xi its xi_k / lambda_max, k < depth[i], one after another (``Chains.xi``).
     sizes = [n_in, M^theta, m, M^V, B]; hyper = [beta^V, beta^theta, b, theta_low, theta_high,
     c of G, ln of N's normaliser, gamma, lambda_max, Upsilon_max].
@@ -101,6 +101,7 @@ def irawc_lambda_internal_loop(
     low, high, g_c, log_norm = hyper[3], hyper[4], hyper[5], hyper[6]
     gamma, lam_max, ups_max = hyper[7], hyper[8], hyper[9]
     n = idx.shape[0]
+    c_r = n_in + m  # After's columns: f(x') [0, n_in), u [n_in, c_r), r, ln phi_t, boot
     Wa, Wc = np.zeros(work_shape(n_in, Ha, m)), np.zeros(work_shape(n_in, Hc, 1))
     to_work(pa, n_in, Ha, m, Wa)  # the weights in packed_nets' work layout
     to_work(pc, n_in, Hc, 1, Wc)
@@ -129,13 +130,13 @@ def irawc_lambda_internal_loop(
             forward(Wc, n_in, Hc, 1, Fx, t, Sc)  # V(x_{t_i})
             forward(Wa, n_in, Ha, m, Fx, t, Sa)  # theta(x_{t_i})
             # rho_i = min(phi(u_i; theta(x_i)) / phi_i, b) (3.12), d rho/d theta = c_i q
-            lp = normal_log_prob(U, t, Sa, C_inv, log_norm, q)
-            rho_i, coef[j] = rho_and_grad_coef(lp, logphi[t], rho_b)
+            lp = normal_log_prob(After, t, n_in, Sa, C_inv, log_norm, q)
+            rho_i, coef[j] = rho_and_grad_coef(lp, After[t, c_r + 1], rho_b)
             rho[j] = rho_i
             # step 4(a): d_i = q-hat*_{t_i} - V(x_{t_i}) by (6.14) with the lambdas of (6.15)
-            forward(Wc, n_in, Hc, 1, Fxn, t, Sn)
+            forward(Wc, n_in, Hc, 1, After, t, Sn)  # f(x') is After's first n_in columns
             V_next = Sn[OUT, 0]  # V(x'_{j_0})
-            d_0 = R[t] + (0.0 if terminal[t] else gamma) * V_next - Sc[OUT, 0]  # level 0's d
+            d_0 = After[t, c_r] + After[t, c_r + 2] * V_next - Sc[OUT, 0]  # level 0's d
             tail = 0.0  # sum_{k>=1} (prod_{m=1}^{k} gamma rho_{j_m}) d_k, levels reached
             w = 1.0  # prod_{m=1}^{k} gamma rho_{j_m}
             c, b, p = rho_i, rho_i, 1.0  # c^k, b^k of (6.15); p = c^k / rho_i
@@ -143,16 +144,16 @@ def irawc_lambda_internal_loop(
             for lev in range(depth[s + j]):  # level lev + 1 exists: is it reached?
                 jn = successor[jk]  # j_{lev+1}; its x is x'_{j_lev}
                 forward(Wa, n_in, Ha, m, Fx, jn, Sl)
-                lp_l = normal_log_prob(U, jn, Sl, C_inv, log_norm, q_l)
-                step = gamma * rho_and_grad_coef(lp_l, logphi[jn], rho_b)[0]  # gamma rho (6.8)
+                lp_l = normal_log_prob(After, jn, n_in, Sl, C_inv, log_norm, q_l)
+                step = gamma * rho_and_grad_coef(lp_l, After[jn, c_r + 1], rho_b)[0]  # (6.8)
                 lam = lambda_k(c, b, step, lam_max, ups_max)  # lambda_{i+lev} (6.15)
                 if not xi[x0 + lev] < lam / lam_max:  # (6.14): xi >= lambda, bootstrap here
                     break
                 w *= step
                 V_x = V_next  # V(x_{j_{lev+1}}) = V(x'_{j_lev}): the same stored state
-                forward(Wc, n_in, Hc, 1, Fxn, jn, Sn)
+                forward(Wc, n_in, Hc, 1, After, jn, Sn)
                 V_next = Sn[OUT, 0]
-                tail += w * (R[jn] + (0.0 if terminal[jn] else gamma) * V_next - V_x)
+                tail += w * (After[jn, c_r] + After[jn, c_r + 2] * V_next - V_x)
                 # c^{lev+1}, b^{lev+1} as lambda_sequence has them, every earlier lambda at
                 # lambda_max: past a lambda below it the next is 0, and the walk stops there
                 p *= lam_max * step
