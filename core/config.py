@@ -124,7 +124,11 @@ NUMBA_ALGORITHMS: frozenset[str] = frozenset({
     "rawc", "rawc_lambda", "adhdp", "olmhdp", "irawc_lambda", "sirawc_lambda", "irawc", "sirawc",
     "ilrawc", "silrawc",
 })
-MINIBATCH_DEFAULT = 32  # sample gradients per evaluation point of the internal loop
+# Sample gradients per evaluation point of the internal loop: 1 is Table 7.2's per-sample loop.
+# Minibatches of 32 were the default while only torch ran the loop (2 600 updates/s per
+# sample); with the compiled kernels per sample runs at ~1 M/s, and 5 seeds of cart-pole IRAWC
+# and IRAWC(lambda) learned no better with 32 (docs/results.md, "Per sample or minibatch").
+MINIBATCH_DEFAULT = 1
 
 
 class _AlgorithmBase(_Strict):
@@ -386,7 +390,7 @@ class SuperviseConfig(_Strict):
 
 
 # 2: one model per algorithm and per plant (the tagged unions above); 3: algorithm.backend
-CONFIG_VERSION = 3
+CONFIG_VERSION = 4
 
 
 class RunConfig(_Strict):
@@ -428,7 +432,8 @@ class RunConfig(_Strict):
         """A config as a recording holds it, of any ``config_version``. Before version 2 the
         algorithm config was one flat model of every algorithm's hyperparameters (dumped
         whole), so the fields the recorded algorithm never read are dropped; older still,
-        the cart-pole's ``substeps`` stood beside ``plant.params``."""
+        the cart-pole's ``substeps`` stood beside ``plant.params``. Before version 3 every run
+        was torch's; before version 4 an unset ``minibatch`` meant 32."""
         data = dict(data)
         if data.get("config_version", 1) < 2:
             plant = dict(data.get("plant", {}))
@@ -441,6 +446,10 @@ class RunConfig(_Strict):
             data["algorithm"] = algo
         if data.get("config_version", 1) < 3:  # recorded before backends: torch's arithmetic
             data["algorithm"] = {"backend": "torch", **data.get("algorithm", {})}
+        algo = data.get("algorithm", {})
+        model = ALGORITHM_CONFIGS.get(algo.get("name", "irawc"))
+        if data.get("config_version", 1) < 4 and model and "minibatch" in model.model_fields:
+            data["algorithm"] = {"minibatch": 32, **algo}  # the default before version 4
         data["config_version"] = CONFIG_VERSION
         return cls.model_validate(data)
 

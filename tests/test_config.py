@@ -108,3 +108,20 @@ def test_until_off_clears_the_profile_average():
 
     assert build_config("cartpole-irawc").stop.average == 0.75
     assert build_config("cartpole-irawc", {"stop.average": CLEAR}).stop.average is None
+
+
+def test_a_recording_before_version_4_without_minibatch_meant_32():
+    """The default minibatch became Table 7.2's per-sample loop (1) in config_version 4: a
+    recorded config of an earlier version that left it unset ran with 32, and replays so."""
+    from irl.core.config import MINIBATCH_DEFAULT, RunConfig
+
+    assert MINIBATCH_DEFAULT == 1 and build_config("cartpole-irawc").algorithm.minibatch == 1
+    old = build_config("cartpole-irawc").model_dump(mode="json")
+    old["config_version"] = 3
+    del old["algorithm"]["minibatch"]
+    assert RunConfig.from_recorded(old).algorithm.minibatch == 32
+    old["config_version"] = 4
+    assert RunConfig.from_recorded(old).algorithm.minibatch == 1
+    rawc = build_config("cartpole-rawc").model_dump(mode="json")
+    rawc["config_version"] = 3  # an algorithm without a minibatch gets none
+    assert RunConfig.from_recorded(rawc).algorithm == build_config("cartpole-rawc").algorithm
