@@ -12,9 +12,10 @@ loop never catches up), all read from the recording. ``--hogs N`` runs N CPU-bur
 processes (busy loops at the default priority) beside the run for its whole length.
 intensity: the learner's achieved intensity in realtime (cart-pole IRAWC at its profile's
 0.1 s period, per sample, ``--trials`` trials) on the torch and the numba backend in turn:
-sample updates done / owed per control step (Table 7.2 step 4's min(n1 #D, n_inf)) with the
-profile's intensity, and the updates done per step with an intensity it never reaches (n1,
-n_inf so large the internal loop works the whole period), read from ``learner/stats``.
+sample updates done / owed per control step (Table 7.2 step 4's min(n1 #D, n_inf)), read from
+``learner/stats``. Row "n_inf": the profile's n_inf = 1000 owed from the first step (n1 raised,
+so that a short run does not stay at small #D); row "unbounded": n1, n_inf so large that the
+internal loop works the whole period, so "done" is what one period's CPU buys.
 """
 
 from __future__ import annotations
@@ -86,8 +87,8 @@ def intensity(trials: int) -> None:
     print(f"{'backend':<7} {'intensity':<10} {'steps':>6} {'owed/step':>10} {'done/step p10':>14} "
           f"{'p50':>7} {'done/owed p10':>14} {'p50':>5} {'mean':>5} {'updates/s':>10}")
     for backend in ("torch", "numba"):
-        for name, extra in (("profile", {}),
-                            ("unbounded", {"algorithm.n1": 1000.0, "algorithm.n_inf": 10**9})):
+        for name, extra in (("n_inf", {"algorithm.n1": 1000.0}),
+                            ("unbounded", {"algorithm.n1": 1e9, "algorithm.n_inf": 10**9})):
             cfg = build_config("cartpole-irawc", {
                 "run_id": f"bench-int-{backend}-{name}", "recordings_dir": tmp,
                 "clock": "realtime", "stop.trials": trials, "stop.average": CLEAR,
