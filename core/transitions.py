@@ -15,7 +15,7 @@ through here, so the four agree by construction. ``TransitionBuilder.step`` is
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -42,11 +42,14 @@ class Five:
     label_logphi: float | None = None
 
     def fields(self) -> dict[str, Any]:
-        """The message fields (labels only where there are)."""
-        d = asdict(self)
-        if self.label is None:
-            del d["label"], d["label_logphi"]
-        return d
+        """The message fields (labels only where there are). A shallow dict: ``asdict`` would
+        deep-copy the lists, 0.2 ms of the explorer's control path, for a message model that
+        copies them anyway."""
+        names = _FIVE_FIELDS if self.label is not None else _FIVE_FIELDS[:-2]
+        return {k: getattr(self, k) for k in names}
+
+
+_FIVE_FIELDS = tuple(f.name for f in fields(Five))  # label, label_logphi last
 
 
 class TransitionBuilder:

@@ -86,7 +86,8 @@ class Explorer:
     # -- the two clocks ---------------------------------------------------------------------
     def lockstep(self, s: PlantState, stop: StopFlag) -> None:
         """The five goes first (the learner works on it while we wait for its weights)."""
-        five = self.transition_into(s)
+        prev, self.prev = self.prev, None
+        five = self.transition_into(s, prev)
         if five is not None:
             self.send(five, s.plant_time)
         if not (s.terminal or s.truncated):
@@ -94,19 +95,21 @@ class Explorer:
             self.act(s)
 
     def realtime(self, s: PlantState, stop: StopFlag) -> None:
-        """The action goes first, the five after it (unless no action is due)."""
-        five = self.transition_into(s)
+        """The action goes first; the five is built and sent after it (it is not on the
+        state -> action path)."""
+        prev, self.prev = self.prev, None
         if not (s.terminal or s.truncated):
             self.take_weights(stop, wait=False)
             self.act(s)
+        five = self.transition_into(s, prev)
         if five is not None:
             self.send(five, s.plant_time)
 
     # -- the steps both clocks share --------------------------------------------------------
-    def transition_into(self, s: PlantState) -> dict | None:
-        """The fields of the transition that ends in state ``s``, if the last state answered
-        was its predecessor in the trial and its action was applied in time."""
-        prev, self.prev = self.prev, None
+    def transition_into(self, s: PlantState,
+                        prev: tuple[PlantState, Decision, int] | None) -> dict | None:
+        """The fields of the transition that ends in state ``s``, if ``prev``, the last state
+        answered, was its predecessor in the trial and its action was applied in time."""
         if prev is None:
             return None
         ps, dec, ver = prev

@@ -1,0 +1,133 @@
+"""The bus's own floor: a state and its answer between two processes, nothing else.
+
+    python -m benchmarks.bus [--n 5000]
+
+A "plant" process (this one) publishes a ``plant/state`` and waits for the ``explorer/action``
+that answers it; an "explorer" process (a subprocess) answers every state at once with a fixed
+action. Both go through the services' own code path (``Bus.publish``: the pydantic model and its
+JSON; ``Inbox``: the Zenoh callback's queue, the topic and schema checks, ``model_validate_json``)
+over the embedded default Zenoh config (peer mesh on loopback TCP, the control topics at
+REAL_TIME priority, express). The same exchange is also timed with raw bytes on a Zenoh key
+(no pydantic, no Inbox checks, the same callback and queue hand-off), which splits the floor
+into Zenoh's and ours. Printed: the round trip (one state out, its action back) p50 / p99 / max
+in ms and round trips per second, one at a time as in lockstep. The lockstep pipeline does two
+such exchanges a step (state -> action, transition -> weights) and the realtime latency one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import subprocess
+import sys
+import time
+
+import numpy as np
+import zenoh
+
+from irl.messages import Action
+from irl.services.bus import Bus
+from irl.tools.profiles import build_config
+from tests.conftest import free_port_block
+
+ECHO = """
+import json, queue, sys
+import zenoh
+from irl.core.config import RunConfig
+from irl.messages import PlantState
+from irl.services.bus import Bus
+cfg = RunConfig.model_validate(json.loads(sys.argv[1]))
+bus = Bus(cfg, "explorer")
+states = bus.subscribe("plant/state")
+raw = queue.SimpleQueue()
+bus.session.declare_subscriber("bench/raw/state", lambda s: raw.put(s.payload.to_bytes()))
+pub = bus.session.declare_publisher("bench/raw/action", priority=zenoh.Priority.REAL_TIME,
+                                    express=True)
+bus.declare_alive()
+while True:  # first the services' path, until the sentinel state
+    s = states.get(PlantState, cfg.run_id, timeout=None)
+    if s.trial_step == 999_999_999:
+        break
+    bus.publish("explorer/action", s.plant_time, step=s.step, u=[0.0], theta=[0.0],
+                logphi=-1.6, weights_version=s.step)
+while (b := raw.get()) != b"stop":  # then raw bytes, until b"stop"
+    pub.put(b)
+bus.close()
+"""
+
+X = [0.1234567890123, -0.9876543210987, 3.14159265358979, 0.5]  # a cart-pole state's width
+
+
+def percentiles(rtt: list[float]) -> str:
+    a = np.array(rtt) * 1e3
+    return (f"p50 {np.median(a):6.3f}  p99 {np.percentile(a, 99):6.3f}  max {a.max():7.3f} ms"
+            f"  {1e3 / a.mean():8,.0f} round trips/s")
+
+
+def services_path(bus: Bus, actions, run_id: str, n: int, pause: float = 0.0) -> list[float]:
+    out = []
+    for k in range(n):
+        if pause:
+            time.sleep(pause)
+        t0 = time.perf_counter()
+        bus.publish("plant/state", 0.1 * k, step=k, trial=0, trial_step=k, x=X, reward=0.5,
+                    deadline_misses=0)
+        while actions.get(Action, run_id, timeout=1.0).step != k:
+            pass
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def raw_path(session: zenoh.Session, n: int, pause: float = 0.0) -> list[float]:
+    got: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+    sub = session.declare_subscriber("bench/raw/action", lambda s: got.put(s.payload.to_bytes()))
+    pub = session.declare_publisher("bench/raw/state", priority=zenoh.Priority.REAL_TIME,
+                                    express=True)
+    payload = json.dumps({"x": X, "step": 0}).encode()
+    time.sleep(0.5)  # the subscriptions propagate
+    out = []
+    for _ in range(n):
+        if pause:
+            time.sleep(pause)
+        t0 = time.perf_counter()
+        pub.put(payload)
+        got.get(timeout=1.0)
+        out.append(time.perf_counter() - t0)
+    pub.put(b"stop")
+    sub.undeclare()
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=5000, help="round trips per path")
+    ap.add_argument("--pause", type=float, default=0.0,
+                    help="seconds between round trips (0.1: the control period, both sides idle "
+                    "in between as in realtime)")
+    a = ap.parse_args()
+    cfg = build_config("cartpole-rawc", {"run_id": "bench-bus",
+                                         "zenoh.base_port": free_port_block()})
+    echo = subprocess.Popen([sys.executable, "-c", ECHO, cfg.model_dump_json()])
+    bus = Bus(cfg, "plant")
+    try:
+        actions = bus.subscribe("explorer/action")
+        if not bus.wait_alive(["explorer"], timeout=30):
+            raise SystemExit("the echo process did not come up")
+        time.sleep(0.5)
+        services_path(bus, actions, cfg.run_id, 200)  # warm-up: connections, first messages
+        svc = services_path(bus, actions, cfg.run_id, a.n, a.pause)
+        bus.publish("plant/state", 0.0, step=0, trial=0, trial_step=999_999_999, x=X,
+                    deadline_misses=0)
+        raw = raw_path(bus.session, a.n, a.pause)
+    finally:
+        echo.wait(timeout=10)
+        bus.close()
+    print(f"{a.n} round trips each, one at a time, {a.pause:g} s apart, two processes on "
+          "loopback:")
+    print(f"  raw Zenoh bytes (callback -> queue):             {percentiles(raw)}")
+    print(f"  the services' path (Bus.publish, Inbox, pydantic): {percentiles(svc)}")
+
+
+if __name__ == "__main__":
+    main()
