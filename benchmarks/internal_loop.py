@@ -14,7 +14,7 @@ figure to read. The kernel's first call (compilation, or loading numba's on-disk
 reported apart and not counted.
 
 Then, for the numba rows, where the time of one ``update(n)`` goes: drawing the indexes
-(``Reshuffler.take``), the features of the five a control step adds (``SlotFeatures``: the
+(``Reshuffler.take``), the features of the five a control step adds (``SlotRows``: the
 kernel reads D by slot), the compiled kernel (``IRAWC._update_numba``), and the rest (Python).
 ``--lambda`` adds IRAWC(lambda)'s rows (benchmarks/internal_loop_lambda.py).
 """
@@ -84,15 +84,15 @@ def side_by_side(algos: dict[str, IRAWC], n: int, seconds: float,
 def split(algo: IRAWC, n: int, reps: int = 200) -> dict[str, float]:
     """ns per sample update of each part of ``update(n)``, the median of ``reps`` calls, each
     part on fresh draws as in ``update`` (the same rows again would sit in the caches): drawing
-    the slots, the features of one newly stored five (``SlotFeatures``, once per control step
+    the slots, the features of one newly stored five (``SlotRows``, once per control step
     in a run), the compiled kernel, and ``update(n)`` whole."""
     parts: dict[str, list[float]] = {"take": [], "features": [], "kernel": [], "update(n)": []}
     for _ in range(reps):
         t0 = time.perf_counter()
         idx = algo.shuffle.take(n, len(algo.db))
         t1 = time.perf_counter()
-        algo._features.stale.add(int(idx[0]))  # as one new five per control step would
-        algo._features.refresh(algo.db, algo.plant)
+        algo._rows.stale.add(int(idx[0]))  # as one new five per control step would
+        algo._rows.refresh(algo.db, algo.plant)
         t2 = time.perf_counter()
         algo._update_numba(algo._draws(idx))
         t3 = time.perf_counter()

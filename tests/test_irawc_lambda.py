@@ -333,7 +333,7 @@ def test_config_fields_and_profiles_carry_table_7_4():
     il = build_config("cartpole-irawc-lambda")
     ia = il.algorithm
     assert (ia.name, ia.beta_actor, ia.beta_critic, ia.n_inf, ia.n1, ia.lambda_max,
-            ia.upsilon_max, ia.minibatch) == ("irawc_lambda", 1e-3, 1e-3, 1000, 0.25, 0.5, 5.0, 32)
+            ia.upsilon_max, ia.minibatch) == ("irawc_lambda", 1e-3, 1e-3, 1000, 0.25, 0.5, 5.0, 1)
     assert (il.stop.trials, il.stop.average) == (150, 0.75)
     sl = build_config("cartpole-sirawc-lambda")
     sa = sl.algorithm

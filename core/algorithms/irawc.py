@@ -23,7 +23,7 @@ per internal-loop call by ``_samples`` and sliced into minibatches. IRAWC(lambda
 ``algorithm.backend = "numba"``: the same internal loop in one compiled call per ``update``
 (core/kernels/irawc.py, steps (a)-(c) as above, tested equal in tests/test_kernels_irawc.py):
 the draws and the statistics stay here. The kernel reads D by slot instead of taking gathered
-``Samples``: from ``SlotFeatures``, f(x), f(x') and the rest of every five as two float64 rows,
+``Samples``: from ``SlotRows``, f(x), f(x') and the rest of every five as two float64 rows,
 computed once per five rather than once per draw (gathering and computing the features of each
 draw cost 0.4 us, a third of a sample update). ``_draws`` (what the kernel reads beside D)
 and ``_update_numba`` are the methods a subclass with another step 4(a) overrides. The kernels
@@ -106,7 +106,7 @@ class Reshuffler(Stateful):
         return np.concatenate(out) if out else np.empty(0, dtype=np.int64)
 
 
-class SlotFeatures:
+class SlotRows:
     """What a draw of slot t reads from D, as float64 rows, for the numba kernels: ``x[t]`` is
     f(x_t) and ``after[t]`` is [f(x_t'), u_t, r_t, ln phi_t, boot_t] (boot = gamma, or 0 where
     x_t' is not acceptable: ``IRAWC._samples``'s numbers, row by row). Computed once per five,
@@ -149,10 +149,10 @@ class IRAWC(Algorithm):
         self.db = self._database()
         self.shuffle = Reshuffler(self.rng)
         self._carry = 0.0  # fractional part of n1 #D carried to the next step
-        self._features: SlotFeatures | None = None  # the numba path's f(x), f(x') by slot
+        self._rows: SlotRows | None = None  # the numba path's rows of D by slot
         if self.a.backend == "numba":
             self._check_numba()  # after _database: the labelled family swaps phi there
-            self._features = SlotFeatures(plant.feature_dim, self.db.action_dim, self.a.gamma)
+            self._rows = SlotRows(plant.feature_dim, self.db.action_dim, self.a.gamma)
 
     def _check_numba(self) -> None:
         """The compiled internal loops (core/kernels/irawc.py) run an ArctanMLP actor or the
@@ -185,14 +185,14 @@ class IRAWC(Algorithm):
     def _store(self, tr: Transition) -> int:
         """Step 3: the five goes into D; returns its slot."""
         slot = self.db.append(tr.x, tr.u, tr.r, tr.x_next, tr.logphi, tr.terminal, tr.trial)
-        if self._features is not None:
-            self._features.stale.add(slot)
+        if self._rows is not None:
+            self._rows.stale.add(slot)
         return slot
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
-        if self._features is not None:  # D is another: its features are recomputed whole
-            self._features.stale = set(range(len(self.db)))
+        if self._rows is not None:  # D is another: its features are recomputed whole
+            self._rows.stale = set(range(len(self.db)))
 
     def observe(self, tr: Transition) -> int:
         self._store(tr)  # step 3
@@ -266,4 +266,4 @@ class IRAWC(Algorithm):
         """Steps 4(a)-(c) for every minibatch of the drawn slots ``idx`` in one compiled call
         that reads D by slot, the weights updated in place (``.numpy()`` shares the tensors'
         memory); returns the last minibatch's d_i, rho_i and c_i, as ``_minibatch`` does."""
-        return kernel.run(self, *self._features.refresh(self.db, self.plant), idx)
+        return kernel.run(self, *self._rows.refresh(self.db, self.plant), idx)

@@ -65,7 +65,7 @@ tests/test_irawc_lambda.py checks the vectorised forms against.
 (core/kernels/irawc_lambda.py, the same steps, the recursion walked level by level), which reads
 D by slot: ``_draws`` makes ``_samples``'s draws from the same Generator (the levels G, then the
 xi's) but gathers nothing (``SlotChains``), and the features of every slot are computed once per
-five (IRAWC's ``SlotFeatures``). tests/test_kernels_irawc_lambda.py checks it equal to this torch
+five (IRAWC's ``SlotRows``). tests/test_kernels_irawc_lambda.py checks it equal to this torch
 path.
 """
 
@@ -367,7 +367,7 @@ class IRAWCLambda(IRAWC):
         on the draws of ``_draws``, reading D by slot; the weights are updated in place
         (``.numpy()`` shares the tensors' memory). The last minibatch's d_i, rho_i, c_i."""
         a = self.a
-        Fx, After = self._features.refresh(self.db, self.plant)
+        Fx, After = self._rows.refresh(self.db, self.plant)
         return irawc_lambda_internal_loop(
             self.actor.params.numpy(), self.critic.params.numpy(),
             np.array([self.actor.n_in, self.actor.n_hidden, self.actor.n_out,

@@ -21,7 +21,7 @@ packed_nets.py's (nets.py's arithmetic in a layout that vectorises; its docstrin
 weights are copied into that layout at the start of a call and back at the end.
 
 D is read by slot, not gathered: for a drawn slot t, ``Fx[t]`` is f(x_t) and ``After[t]`` is
-[f(x_t'), u_t, r_t, ln phi_t, boot_t] (core/algorithms/irawc.py ``SlotFeatures``: D's float32
+[f(x_t'), u_t, r_t, ln phi_t, boot_t] (core/algorithms/irawc.py ``SlotRows``: D's float32
 values promoted to float64 exactly, as the reference's ``astype`` does, and boot = gamma, or 0
 where x_t' is not acceptable, as in ``IRAWC._samples``).
 The random draws (the reshuffled t_i) and the statistics stay in Python. Buffers are allocated
@@ -332,7 +332,7 @@ def fits(actor: object, dist: object) -> bool:
 
 def run(algo, Fx: np.ndarray, After: np.ndarray,
         idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Table 7.2 step 4 over the drawn slots ``idx`` of D (``SlotFeatures``' Fx, After) for the
+    """Table 7.2 step 4 over the drawn slots ``idx`` of D (``SlotRows``' Fx, After) for the
     IRAWC ``algo`` (its actor and phi ``fits``), the weights updated in place
     (``tensor.numpy()`` shares the tensors' memory); the last minibatch's d_i, rho_i, c_i."""
     a, actor, critic, dist = algo.a, algo.actor, algo.critic, algo.dist

@@ -15,7 +15,7 @@ minibatch's weights:
 
 What differs from the torch path, and why it gives the same numbers:
 - D is read by slot, not gathered: f(x), f(x'), u, r, ln phi_t and boot of every slot come from
-  two float64 rows computed once per five (IRAWC's ``SlotFeatures``; D's float32 values promoted
+  two float64 rows computed once per five (IRAWC's ``SlotRows``; D's float32 values promoted
   exactly, as ``astype`` does), and the chain from the successor links. The draws (t_i, the
   levels G, the xi's) are made in Python from the algorithm's Generator, in the order and sizes
   of ``_samples``; ``chain_depth`` below is its walk that finds how deep each draw may go (the
@@ -90,7 +90,7 @@ def irawc_lambda_internal_loop(
     ``pc`` (ArctanMLP's layout) updated in place. Returns the last minibatch's d_i, rho_i, c_i.
 
     D by slot: Fx[t] = f(x_t), After[t] = [f(x_t'), u_t, r_t, ln phi_t, boot_t] (IRAWC's
-    ``SlotFeatures``, boot = gamma or 0 where x_t' is not acceptable); successor the links of
+    ``SlotRows``, boot = gamma or 0 where x_t' is not acceptable); successor the links of
     (6.14). The draws: depth[i] the deepest level draw i may reach (``chain_depth``),
     xi its xi_k / lambda_max, k < depth[i], one after another (``Chains.xi``).
     sizes = [n_in, M^theta, m, M^V, B]; hyper = [beta^V, beta^theta, b, theta_low, theta_high,
