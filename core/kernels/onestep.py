@@ -33,7 +33,7 @@ from numba import njit
 from irl.core.config import ConfigError
 from irl.core.kernels import packed_nets as fn
 from irl.core.kernels.nets import mlp_forward
-from irl.core.kernels.packed_nets import GA, OUT, A, G
+from irl.core.kernels.packed_nets import GA, OUT, G
 
 
 class Transition(Protocol):
@@ -117,14 +117,7 @@ def _input_grad(W: np.ndarray, n_in: int, H: int, n_out: int, S: np.ndarray, col
     """out[c] = [((g W2) / (1 + a^2)) W1]_{col0 + c}, g = S[G]: ArctanMLP.input_vjp at the
     sample whose forward pass left S, only the inputs col0 .. col0 + len(out) (the action's,
     for dQ/du: every input's column is a sum of its own)."""
-    for j in range(H):
-        S[GA, j] = 0.0
-    for o in range(n_out):
-        go = S[G, o]
-        for j in range(H):
-            S[GA, j] += go * W[n_in + 1 + o, j]
-    for j in range(H):
-        S[GA, j] = S[GA, j] / (1.0 + S[A, j] * S[A, j])  # d atan(a)/da = 1 / (1 + a^2)
+    fn.hidden_grad(W, n_in, H, n_out, S)
     for c in range(out.shape[0]):
         s = 0.0
         for j in range(H):

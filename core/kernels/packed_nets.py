@@ -133,6 +133,20 @@ def forward(W: np.ndarray, n_in: int, H: int, n_out: int, X: np.ndarray, i: int,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def hidden_grad(W: np.ndarray, n_in: int, H: int, n_out: int, S: np.ndarray) -> None:
+    """S[GA] = (W2^T g) / (1 + a^2), g = S[G, :n_out]: the output direction g carried back to
+    the hidden layer's pre-activations a of the sample whose ``forward`` left S."""
+    for j in range(H):
+        S[GA, j] = 0.0
+    for o in range(n_out):
+        go = S[G, o]
+        for j in range(H):
+            S[GA, j] += go * W[n_in + 1 + o, j]
+    for j in range(H):
+        S[GA, j] = S[GA, j] / (1.0 + S[A, j] * S[A, j])  # d atan(a)/da = 1 / (1 + a^2)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def backprop(W: np.ndarray, n_in: int, H: int, n_out: int, X: np.ndarray, i: int,
              S: np.ndarray, out: np.ndarray, alpha: float) -> None:
     """out += alpha (dy/dw)^T g, g = S[G, :n_out], for the sample X[i] whose ``forward`` left S.
@@ -142,14 +156,8 @@ def backprop(W: np.ndarray, n_in: int, H: int, n_out: int, X: np.ndarray, i: int
     taken from W2 before anything moves, so the whole gradient is the old weights', as in the
     reference (nets.py ``mlp_step``).
     """
+    hidden_grad(W, n_in, H, n_out, S)
     for j in range(H):
-        S[GA, j] = 0.0
-    for o in range(n_out):
-        go = S[G, o]
-        for j in range(H):
-            S[GA, j] += go * W[n_in + 1 + o, j]
-    for j in range(H):
-        S[GA, j] = S[GA, j] / (1.0 + S[A, j] * S[A, j])  # d atan(a)/da = 1 / (1 + a^2)
         out[n_in, j] += alpha * S[GA, j]
     for k in range(n_in):
         xk = X[i, k]
