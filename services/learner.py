@@ -157,7 +157,7 @@ class Learner:
             self.bus.continue_sequences(seqs)
             missed = sorted({m.step: m for m in missed}.values(), key=lambda m: m.step)
             for m in missed:
-                store.append(m.model_dump_json().encode())
+                store.append(m)
                 self.steps.add(m.step)
             todo += missed
             self.log.info("restart: checkpoint at %d transitions, %d more from the store, %d "
@@ -251,7 +251,7 @@ class Learner:
         batch.append((msg, tr))
         self.last_seq = msg.seq
         for m, _ in batch:  # into the store (flushed) before it is learned
-            self.store.append(m.model_dump_json().encode())
+            self.store.append(m)
             self.steps.add(m.step)
         return batch
 

@@ -2,9 +2,12 @@
 
 Layout, ``<recordings_dir>/<run_id>.learner/``:
 
-* ``transitions.jsonl`` — every TransitionMsg the learner took into its database, the JSON as
-  received, one per line, in the order learned; appended and flushed *before* the transition is
-  learned. A line cut by a crash is dropped (the transition is in the run's MCAP).
+* ``transitions.bin`` — every TransitionMsg the learner took into its database, in the order
+  learned, appended and flushed *before* the transition is learned: a binary log of checksummed
+  records, every float64 bit for bit, about 64 B a cart-pole transition
+  (``services/transition_log.py``). A record cut by a crash is detected and dropped (the
+  transition is in the run's MCAP). A store of an older irl, ``transitions.jsonl`` (one JSON
+  line per transition), is read and rewritten in the binary form.
 * ``checkpoint.npz`` — the algorithm's state as data (``Algorithm.state_dict``, core/state.py:
   every network's flat weights, the database and its ring, the random generator's state, the
   reshuffler's permutation and position, the intensity carry, traces, counters): its arrays as
@@ -43,6 +46,7 @@ from pydantic import ValidationError
 
 from irl.core.config import RunConfig
 from irl.messages import TransitionMsg
+from irl.services.transition_log import TransitionLog, read_log, write_log
 
 if TYPE_CHECKING:
     from irl.core.algorithms import Algorithm
@@ -52,7 +56,8 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be restored (damaged, tampered, another algorithm's): one line."""
 
 
-TRANSITIONS = "transitions.jsonl"
+TRANSITIONS = "transitions.bin"
+LEGACY_TRANSITIONS = "transitions.jsonl"  # irl before the binary log
 CHECKPOINT = "checkpoint.npz"
 FORMAT, FORMAT_VERSION = "irl-checkpoint", 1
 HEADER = "__header__"  # the npz member holding the JSON header
@@ -99,20 +104,33 @@ def reset(cfg: RunConfig) -> None:
 
 
 def read_transitions(path: Path) -> list[TransitionMsg]:
-    """The store's transitions, in file order, the first of each step only; a damaged line
-    (a crash mid-write) is skipped."""
-    out, seen = [], set()
+    """The store's transitions, in file order, the first of each step only. In the binary log,
+    reading ends at a torn or damaged record; in a legacy JSON-lines file a damaged line is
+    skipped."""
+    return _first_of_each_step(_read_legacy(path) if path.suffix == ".jsonl"
+                               else read_log(path).messages)
+
+
+def _first_of_each_step(msgs: list[TransitionMsg]) -> list[TransitionMsg]:
+    seen: set[int] = set()
+    out = []
+    for m in msgs:
+        if m.step not in seen:
+            seen.add(m.step)
+            out.append(m)
+    return out
+
+
+def _read_legacy(path: Path) -> list[TransitionMsg]:
+    out: list[TransitionMsg] = []
     if not path.exists():
         return out
     with open(path, "rb") as f:
         for line in f:
             try:
-                m = TransitionMsg.model_validate_json(line)
+                out.append(TransitionMsg.model_validate_json(line))
             except ValidationError:
                 continue
-            if m.step not in seen:
-                seen.add(m.step)
-                out.append(m)
     return out
 
 
@@ -234,25 +252,20 @@ class LearnerStore:
         self.dir = store_dir(cfg)
         self.restarted = self.dir.exists()
         self.dir.mkdir(parents=True, exist_ok=True)
-        path = self.dir / TRANSITIONS
-        if path.exists() and path.stat().st_size:  # cut a torn last line before appending
-            data = path.read_bytes()
-            keep = data.rfind(b"\n") + 1
-            if keep != len(data):
-                with open(path, "r+b") as f:
-                    f.truncate(keep)
-        self.transitions = read_transitions(path)
-        self.lines = len(self.transitions)  # deduplicated count == lines after a rewrite
-        if path.exists() and self.lines != _count_lines(path):  # duplicates: rewrite without
-            tmp = path.with_suffix(".tmp")
-            tmp.write_bytes(b"".join(m.model_dump_json().encode() + b"\n"
-                                     for m in self.transitions))
-            os.replace(tmp, path)
-        self._f = open(path, "ab")  # noqa: SIM115 - closed in close()
+        path, legacy = self.dir / TRANSITIONS, self.dir / LEGACY_TRANSITIONS
+        if legacy.exists() and not path.exists():  # an older irl's store: into the binary form
+            write_log(path, _first_of_each_step(_read_legacy(legacy)), cfg.plant.dt)
+            legacy.unlink()
+        self._log = TransitionLog(path, cfg.plant.dt)  # a torn last record is cut off first
+        self.transitions = _first_of_each_step(self._log.messages)
+        self.lines = len(self.transitions)  # records, once duplicates are rewritten away
+        if self.lines != len(self._log.messages):  # duplicates: rewrite without them
+            self._log.close()
+            write_log(path, self.transitions, cfg.plant.dt)
+            self._log = TransitionLog(path, cfg.plant.dt)
 
-    def append(self, payload: bytes) -> None:
-        self._f.write(payload.rstrip(b"\n") + b"\n")
-        self._f.flush()  # in the OS's hands: survives the process's death
+    def append(self, m: TransitionMsg) -> None:
+        self._log.append(m)  # flushed: in the OS's hands, it survives the process's death
         self.lines += 1
 
     def checkpoint(self, algo: Algorithm, version_base: int, seqs: dict[str, int]) -> None:
@@ -264,9 +277,4 @@ class LearnerStore:
         return load_checkpoint(self.dir, cfg or self.cfg)
 
     def close(self) -> None:
-        self._f.close()
-
-
-def _count_lines(path: Path) -> int:
-    with open(path, "rb") as f:
-        return sum(1 for _ in f)
+        self._log.close()

@@ -139,7 +139,7 @@ def test_a_run_under_a_flood_of_bad_messages_is_unchanged(tmp_path):
     from irl.core.runner import run_lockstep
     from irl.services.bus import PROCESSES
     from irl.services.launcher import launch
-    from irl.services.store import read_transitions, store_dir_of
+    from irl.services.store import TRANSITIONS, read_transitions, store_dir_of
     from tests.conftest import launch_config
     from tests.test_pipeline import _Msg, as_tuples
 
@@ -213,7 +213,7 @@ def test_a_run_under_a_flood_of_bad_messages_is_unchanged(tmp_path):
     assert sent[0] > 1000
     # What the learner stored (not the recording: the recorder keeps every message that is
     # valid by its schema, the forged ones too; the access-control config keeps them off)
-    stored = read_transitions(store_dir_of(res.recording) / "transitions.jsonl")
+    stored = read_transitions(store_dir_of(res.recording) / TRANSITIONS)
     assert as_tuples(stored) == as_tuples(
         [_Msg(t) for t in run_lockstep(cfg, keep_transitions=True).transitions])
     log = (tmp_path / "flood.log").read_text()

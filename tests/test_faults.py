@@ -16,7 +16,7 @@ import pytest
 
 from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
-from irl.services.store import read_transitions, store_dir_of
+from irl.services.store import TRANSITIONS, read_transitions, store_dir_of
 from irl.tools.profiles import CLEAR
 from tests.conftest import launch_config
 
@@ -132,7 +132,7 @@ def test_learner_killed_control_goes_on_with_the_last_weights(tmp_path):
     assert after and after[-1].weights_version in {w.version for w in new}
 
     # Nothing lost: the learner's database holds every transition the MCAP recorded, once.
-    stored = [m.step for m in read_transitions(store_dir_of(res.recording) / "transitions.jsonl")]
+    stored = [m.step for m in read_transitions(store_dir_of(res.recording) / TRANSITIONS)]
     recorded = [t.step for t in msgs["explorer/transition"]]
     assert len(stored) == len(set(stored)), "a transition stored twice"
     assert set(recorded) <= set(stored), f"lost {sorted(set(recorded) - set(stored))[:10]}"

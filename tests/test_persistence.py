@@ -22,7 +22,8 @@ from irl.services.bus import Bus
 from irl.services.launcher import _spawn, _stop, launch
 from irl.services.recordings import iter_messages
 from irl.services.restore import resume_algorithm
-from irl.services.store import read_transitions, reset, store_dir
+from irl.services.store import TRANSITIONS, read_transitions, reset, store_dir
+from irl.services.transition_log import read_log
 from irl.tools import replay
 from irl.tools.learn import learn
 from irl.tools.profiles import CLEAR, config_from
@@ -41,7 +42,8 @@ def _wait(pred, timeout, what):
 
 
 def _lines(path: Path) -> int:
-    return path.read_bytes().count(b"\n") if path.exists() else 0
+    """Records in the learner's transition log, duplicates included."""
+    return len(read_log(path).messages)
 
 
 def test_learner_killed_mid_run_loses_nothing_and_stays_exact(tmp_path):
@@ -55,7 +57,7 @@ def test_learner_killed_mid_run_loses_nothing_and_stays_exact(tmp_path):
     conf.write_text(cfg.model_dump_json())
     bus = Bus(cfg, "launcher")
     procs = {}
-    store = store_dir(cfg) / "transitions.jsonl"
+    store = store_dir(cfg) / TRANSITIONS
     with open(tmp_path / "lkill.log", "ab") as log:
         try:
             procs["recorder"] = _spawn("recorder", conf, log)
