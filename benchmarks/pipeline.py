@@ -5,7 +5,8 @@
     python -m benchmarks.pipeline intensity [--trials 10]
 
 lockstep: plant steps per second of plant, explorer, learner and recorder together, for RAWC
-(one update per step: the bus's cost) and IRAWC (Table 7.4 intensity); plus MCAP bytes per step.
+(one update per step: the bus's cost) and IRAWC (Table 7.4 intensity); plus MCAP bytes per step
+and the learner store's bytes per transition (``transitions.bin``).
 realtime: the latency from publishing a state to its action's arrival at the plant (p50, p99)
 and the control period's jitter while the learner is kept busy (n1, n_inf so large the internal
 loop never catches up), all read from the recording. ``--hogs N`` runs N CPU-burning
@@ -30,6 +31,8 @@ import numpy as np
 
 from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
+from irl.services.store import TRANSITIONS, store_dir_of
+from irl.services.transition_log import read_log
 from irl.tools.profiles import CLEAR, build_config
 from tests.conftest import free_port_block
 

@@ -370,6 +370,19 @@ class PersistConfig(_Strict):
     )
 
 
+class RecordConfig(_Strict):
+    """What the recorder writes: every state, action, transition, event and statistic, and the
+    learner's weights as often as a replay needs them."""
+
+    weights_every: int = Field(
+        100, ge=1, description="lockstep: the weights of every N-th version and the run's last "
+        "(the 141 float64 of the cart-pole's actor are 5/6 of a step's bytes; a lockstep "
+        "learner's other versions are relearned from the transitions bit for bit, "
+        "irl.services.restore.relearn). Realtime records every version whatever N: its "
+        "learner's weights depend on timing and cannot be relearned"
+    )
+
+
 class SuperviseConfig(_Strict):
     """The launcher's supervisor (``irl launch``): a service that dies (non-zero exit, killed)
     is started again, at most ``max_restarts`` times per process within any ``window_s``;
@@ -407,6 +420,7 @@ class RunConfig(_Strict):
     zenoh: ZenohConfig = ZenohConfig()
     recordings_dir: str = "recordings"
     persist: PersistConfig = PersistConfig()
+    record: RecordConfig = RecordConfig()
     action_guard_ms: float = Field(
         2.0, ge=0, description="realtime: an action later than the next deadline minus this misses"
     )

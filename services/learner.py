@@ -84,6 +84,9 @@ def _mcap_transitions(cfg: RunConfig, seqs: dict[str, int] | None = None) -> lis
                 out.append(m)
             elif seqs is not None:
                 seqs[suffix] = max(seqs.get(suffix, 0), m.seq + 1)
+                if suffix == "learner/stats":  # published with each weights (``publish``),
+                    # and every one recorded, unlike the lockstep weights (record.weights_every)
+                    seqs["learner/weights"] = max(seqs.get("learner/weights", 0), m.seq + 1)
     return out
 
 

@@ -4,6 +4,9 @@ file describes itself and opens in Foxglove. Chunks are flushed every FLUSH_PERI
 the bus is idle): a crash (kill -9) loses at most the last half second, and what reached the
 disk reads as it is (``replay.load``) or copies to a finished file (``irl replay recover``).
 A recorder restarted in a run whose file exists writes the next segment ``<run>.<n>.mcap``.
+
+The learner's weights are written as ``record.weights_every`` says (``WeightsFilter``): in
+lockstep every N-th version and the run's last, in realtime every version.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from mcap.writer import CompressionType, Writer
 
 from irl.core.config import RunConfig
 from irl.core.seeding import derive_seeds
-from irl.messages import TOPICS, key, topic_of
+from irl.messages import TOPICS, PolicyWeights, key, topic_of
 from irl.services.bus import Bus
 from irl.services.process import StopFlag, raise_priority, setup_logging
 
@@ -90,6 +93,30 @@ class McapRecording:
         self.f.close()
 
 
+class WeightsFilter:
+    """Which PolicyWeights go to the file. Lockstep: version 0, every ``weights_every``-th and
+    the newest at the end (held back, written by ``finish``); a replay relearns the versions
+    between, bit for bit. Realtime: all of them."""
+
+    def __init__(self, cfg: RunConfig) -> None:
+        self.every = cfg.record.weights_every if cfg.clock == "lockstep" else 1
+        self.held: tuple[str, bytes, int] | None = None  # the newest version not written
+
+    def keep(self, key_expr: str, payload: bytes, msg, publish_ns: int) -> bool:
+        """Whether to write this message now; a skipped version is held as the newest."""
+        if not isinstance(msg, PolicyWeights) or msg.version % self.every == 0:
+            if isinstance(msg, PolicyWeights):
+                self.held = None
+            return True
+        self.held = (key_expr, payload, publish_ns)
+        return False
+
+    def finish(self, rec: McapRecording) -> None:
+        if self.held is not None:
+            rec.write(*self.held)
+            self.held = None
+
+
 def run(cfg: RunConfig) -> None:
     log = setup_logging("recorder")
     stop = StopFlag()
@@ -102,6 +129,7 @@ def run(cfg: RunConfig) -> None:
     inbox = bus.subscribe("**")
     path = segment_path(cfg)
     rec = McapRecording(path, cfg)
+    weights = WeightsFilter(cfg)
     seeds = derive_seeds(cfg.seed)
     rec.w.add_metadata("run", {"config": cfg.model_dump_json(), "seeds": json.dumps(seeds),
                                "versions": json.dumps(versions())})
@@ -122,7 +150,8 @@ def run(cfg: RunConfig) -> None:
                 # Only valid messages of this run are recorded (the learner rebuilds from the
                 # file, viewers read it): the bytes as they travelled, under their schema.
                 elif (msg := inbox.decode(payload, topic_of(k).model, cfg.run_id)) is not None:
-                    rec.write(k, payload, int(msg.wall_time * 1e9))
+                    if weights.keep(k, payload, msg, int(msg.wall_time * 1e9)):
+                        rec.write(k, payload, int(msg.wall_time * 1e9))
                     last_valid = time.monotonic()
             if rec.count and time.monotonic() - rec.last_flush >= FLUSH_PERIOD_S:
                 rec.flush()
@@ -136,6 +165,7 @@ def run(cfg: RunConfig) -> None:
                 if now - stopping > DRAIN_MAX_S:
                     break
     finally:
+        weights.finish(rec)
         rec.finish()
         bus.close()
         log.info("wrote %d messages to %s", rec.count, path)

@@ -95,8 +95,8 @@ def resume_algorithm(path: str | Path, cfg: RunConfig, depth: int = 0) -> Algori
         if ck.algo.n_observed - ck.version_base == len(msgs):
             return ck.algo
     algo, _, last = relearn(path, depth)
-    if last is not None:
-        algo.actor.set_flat(last.weights)
+    if last is not None and last.version == len(msgs):  # the last version's (lockstep: the
+        algo.actor.set_flat(last.weights)  # relearned actor already; realtime: what acted)
     return continued(algo, cfg, path)
 
 

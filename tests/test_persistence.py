@@ -91,7 +91,10 @@ def test_learner_killed_mid_run_loses_nothing_and_stays_exact(tmp_path):
           f"first weights {new[0].wall_time - t_restart:.2f} s after its start, version "
           f"{new[0].version}; lost 0, duplicated {len(steps) - len(set(m.step for m in stored))}")
     assert new and new[0].version >= killed_at - 1
-    assert sorted(w.seq for w in weights) == list(range(len(weights)))  # seq continues
+    stats = _msgs(rec, "learner/stats")  # published with each weights, every one recorded
+    assert sorted(m.seq for m in stats) == list(range(len(stats)))  # seq continues
+    assert [w.seq for w in weights] == [m.seq for m in stats if m.version in
+                                        {w.version for w in weights}]
     assert weights[-1].version == len(recorded)
     ref = run_lockstep(cfg, keep_transitions=True)
     assert [(tuple(m.x), tuple(m.u), m.r, m.logphi) for m in recorded] == [

@@ -60,7 +60,55 @@ def test_sequence_numbers_have_no_gaps(lockstep_recording):
     for topic, msg in iter_messages(res.recording):
         seqs[topic].append(msg.seq)
     for topic, s in seqs.items():
-        assert sorted(s) == list(range(len(s))), topic
+        if topic != "learner/weights":  # recorded every record.weights_every-th version
+            assert sorted(s) == list(range(len(s))), topic
+    assert set(seqs["learner/weights"]) <= set(seqs["learner/stats"])  # published in pairs
+
+
+def test_a_replay_reproduces_every_action_from_the_recorded_weights(lockstep_recording):
+    """The MCAP keeps the weights of every ``record.weights_every``-th version and the last
+    (`docs/benchmarks.md`: they were 5/6 of its bytes); relearning the recorded transitions
+    gives every version between, bit for bit: each recorded weights vector, and each action's
+    theta(x) from the version it names."""
+    from irl.core.algorithms import make_algorithm
+    from irl.core.plants import build_plant
+    from irl.core.policy import make_policy
+    from irl.core.transitions import TransitionBuilder
+    from irl.services.restore import recording_config
+
+    cfg, res = lockstep_recording
+    assert cfg.record.weights_every == 100
+    rcfg, seeds = recording_config(res.recording)
+    msgs = list(iter_messages(res.recording))
+    states = {m.step: m for t, m in msgs if t == "plant/state"}
+    actions = sorted((m for t, m in msgs if t == "explorer/action"), key=lambda a: a.step)
+    trs = sorted((m for t, m in msgs if t == "explorer/transition"), key=lambda m: m.step)
+    kept = {m.version: m.weights for t, m in msgs if t == "learner/weights"}
+    assert 0 in kept and len(trs) in kept and len(kept) <= len(trs) // 100 + 2
+    plant = build_plant(rcfg)
+    algo = make_algorithm(rcfg, plant, int(seeds["learner"]))
+    build = TransitionBuilder(rcfg, plant)
+    policy = make_policy(rcfg, plant, actor=algo.actor)
+    checked_w, checked_a = 1, 0  # version 0: the initial weights, checked next
+    assert algo.actor.get_flat().tolist() == kept[0]
+    todo = iter(trs)
+    for a in actions:
+        while algo.n_observed < a.weights_version:  # learn up to the version a acted with
+            algo.update(algo.observe(build.transition(next(todo))))
+            if algo.n_observed in kept and algo.n_observed < len(trs):
+                assert algo.actor.get_flat().tolist() == kept[algo.n_observed]
+                checked_w += 1
+        theta = policy.theta(np.asarray(states[a.step].x))  # the explorer's arithmetic
+        assert np.asarray(theta).tolist() == a.theta, a.step
+        checked_a += 1
+    for m in todo:  # the transitions after the last action: to the last version
+        algo.update(algo.observe(build.transition(m)))
+        if algo.n_observed in kept and algo.n_observed < len(trs):
+            assert algo.actor.get_flat().tolist() == kept[algo.n_observed]
+            checked_w += 1
+    assert algo.actor.get_flat().tolist() == kept[len(trs)]
+    print(f"{checked_a} actions and {checked_w + 1} of {len(trs) + 1} weights versions checked")
+    assert checked_a == len(actions) > 0 and checked_w + 1 == len(kept)
 
 
 def test_one_action_per_state_and_increasing_weight_versions(lockstep_recording):
