@@ -51,18 +51,21 @@ def lockstep(trials: int) -> None:
         st = _states(res.recording)
         span = st[-1].wall_time - st[0].wall_time
         size = res.recording.stat().st_size
+        log = read_log(store_dir_of(res.recording) / TRANSITIONS)
+        store = (log.size - log.starts[0]) / len(log.messages)
         print(f"{profile:<15} {len(st):>6} steps in {span:6.1f} s: {len(st) / span:7.1f} "
-              f"steps/s; MCAP {size / len(st):6.0f} bytes per step")
+              f"steps/s; MCAP {size / len(st):6.0f} bytes per step; store {store:5.1f} bytes "
+              "per transition")
 
 
-def realtime(seconds: float, hogs: int = 0, qos: bool = True) -> None:
+def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice") -> None:
     tmp = tempfile.mkdtemp()
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
     cfg = build_config("cartpole-irawc", {
         "run_id": "bench-rt", "recordings_dir": tmp, "clock": "realtime",
         "stop.duration_s": seconds, "stop.trials": CLEAR, "stop.average": CLEAR,
         "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
-        "zenoh.base_port": free_port_block(), "zenoh.control_qos": qos})
+        "zenoh.base_port": free_port_block(), "zenoh.control_qos": qos, "control_sched": sched})
     try:
         res = launch(cfg, quiet=True)
     finally:
@@ -77,7 +80,7 @@ def realtime(seconds: float, hogs: int = 0, qos: bool = True) -> None:
     lat = np.array([s.action_latency for s in st if s.action_latency is not None]) * 1e3
     faults = sum(s.fault for s in st)
     print(f"{len(st)} states over {t[-1] - t[0]:.1f} s; deadline misses {st[-1].deadline_misses}; "
-          f"faults {faults}; {hogs} CPU hogs; control QoS {'on' if qos else 'off'}; "
+          f"faults {faults}; {hogs} CPU hogs; control QoS {'on' if qos else 'off'}, {sched}; "
           f"load average at the end {load[0]:.1f} {load[1]:.1f}")
     print(f"period: mean {period.mean():.4f} ms, |period - 100 ms| p50 {np.median(dev):.3f} "
           f"p99 {np.percentile(dev, 99):.3f} max {dev.max():.3f} ms")
@@ -120,13 +123,15 @@ def main() -> None:
     ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside the run")
     ap.add_argument("--no-qos", action="store_true",
                     help="states and actions without Zenoh REAL_TIME priority and express")
+    ap.add_argument("--sched", choices=["nice", "fifo"], default="nice",
+                    help="realtime: the control processes' priority (config control_sched)")
     a = ap.parse_args()
     if a.mode == "lockstep":
         lockstep(a.trials)
     elif a.mode == "intensity":
         intensity(a.trials)
     else:
-        realtime(a.seconds, a.hogs, not a.no_qos)
+        realtime(a.seconds, a.hogs, not a.no_qos, a.sched)
 
 
 if __name__ == "__main__":

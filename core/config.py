@@ -424,6 +424,12 @@ class RunConfig(_Strict):
     action_guard_ms: float = Field(
         2.0, ge=0, description="realtime: an action later than the next deadline minus this misses"
     )
+    control_sched: Literal["nice", "fifo"] = Field(
+        "nice", description="realtime: the plant's and explorer's CPU priority, nice -10 or "
+        "the real-time policy SCHED_FIFO (docs/benchmarks.md: state -> action p50 2.7-3.0 -> "
+        "1.9-2.0 ms, p99 6.0-6.8 -> 4.2-5.0 ms on a 2-core VM; not the default, as at a 10 ms "
+        "period it did not miss fewer deadlines)"
+    )
     fault_misses: int = Field(
         3, ge=1, description="realtime: this many missed actions in a row are a control fault"
     )

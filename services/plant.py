@@ -41,7 +41,7 @@ def run(cfg: RunConfig) -> None:
     log = setup_logging("plant")
     stop = StopFlag()
     if cfg.clock == "realtime":
-        raise_priority(log)
+        raise_priority(log, fifo=cfg.control_sched == "fifo")
     bus = Bus(cfg, "plant")
     actions = bus.subscribe("explorer/action")
     live = bus.watch_alive()

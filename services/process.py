@@ -32,13 +32,20 @@ class StopFlag:
         return self.set
 
 
-def raise_priority(log: logging.Logger, increment: int = -10) -> None:
-    """Realtime control processes ask for a higher CPU priority; without the right to (not
-    root, no CAP_SYS_NICE) they say so and run at the normal one."""
+def raise_priority(log: logging.Logger, increment: int = -10, *, fifo: bool = False) -> None:
+    """Realtime control processes ask for a higher CPU priority: ``nice`` ``increment``, or
+    with ``fifo`` the real-time policy SCHED_FIFO at priority ``-increment`` (before the Zenoh
+    session, so its threads inherit it; the kernel's RT throttling keeps 5 % of a core for
+    everyone else). Without the right to (not root, no CAP_SYS_NICE) they say so and run at
+    the normal priority."""
     try:
-        os.nice(increment)
+        if fifo:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(-increment))
+        else:
+            os.nice(increment)
     except PermissionError:
-        log.warning("could not raise CPU priority (nice %d): running at the default", increment)
+        log.warning("could not raise CPU priority (%s): running at the default",
+                    "SCHED_FIFO" if fifo else f"nice {increment}")
 
 
 def setup_logging(process: str) -> logging.Logger:

@@ -61,3 +61,36 @@ def test_realtime_chunks_are_whole_minibatches_of_about_a_millisecond():
     assert chunk_size(1, 1_000_000.0) == 1000  # the compiled per-sample loop: ~1 ms of work
     assert chunk_size(32, 1_000_000.0) == 992
     assert chunk_size(32, 3_000.0) == 32  # torch, per sample: never less than a minibatch
+
+
+@pytest.mark.realtime
+def test_a_10_ms_period_holds_with_the_learner_busy(tmp_path):
+    """The cart-pole at ``plant.params.dt = 0.01`` (100 Hz) while the learner saturates a core:
+    states on their absolute deadlines, actions in time. Tolerances for a busy 2-core machine;
+    the quiet figures are in docs/benchmarks.md (``python -m benchmarks.period10``)."""
+    cfg = launch_config(tmp_path, "rt10", **{
+        "clock": "realtime", "plant.params": {"dt": 0.01}, "stop.duration_s": 8.0,
+        "stop.trials": CLEAR, "stop.average": CLEAR,
+        "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
+    })
+    res = launch(cfg, quiet=True)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    states, stats = [], []
+    for topic, m in iter_messages(res.recording, {"plant/state", "learner/stats"}):
+        (states if topic == "plant/state" else stats).append(m)
+    t = np.array([s.wall_time for s in states])
+    dev = np.abs(np.diff(t) - 0.01)
+    lat = np.array([s.action_latency for s in states if s.action_latency is not None])
+    upd = np.array([s.updates for s in stats[1:]])
+    misses = states[-1].deadline_misses
+    print(f"{len(states)} states, {misses} deadline misses, |period - 10 ms| p99 "
+          f"{1e3 * np.percentile(dev, 99):.3f} ms, latency p50 {1e3 * np.median(lat):.2f} ms "
+          f"p99 {1e3 * np.percentile(lat, 99):.2f} ms, learner updates/step median "
+          f"{np.median(upd):.0f}")
+    assert len(states) >= 700  # ~8 s at 100 Hz (less the start and the stop)
+    assert abs((t[-1] - t[0]) / (len(t) - 1) - 0.01) < 2e-4  # no drift
+    assert misses <= len(states) // 200  # at most 0.5 %; quiet: 1 in 6 000
+    assert not any(s.fault for s in states)
+    assert np.percentile(dev, 99) < 0.004  # quiet: 0.5 ms
+    assert np.median(lat) < 0.005  # quiet: 1.5 ms
+    assert np.median(upd) >= 10  # the learner really was busy learning meanwhile
