@@ -12,6 +12,16 @@ REAL_TIME priority, express). The same exchange is also timed with raw bytes on 
 into Zenoh's and ours. Printed: the round trip (one state out, its action back) p50 / p99 / max
 in ms and round trips per second, one at a time as in lockstep. The lockstep pipeline does two
 such exchanges a step (state -> action, transition -> weights) and the realtime latency one.
+
+    python -m benchmarks.bus --step [--n 3000]
+
+The lockstep step's own floor: the same messages between the same processes through the same
+code path, and nothing else. This process is the plant (a ``plant/state`` of the cart-pole's
+width, then wait for the action); an explorer echo answers it with a ``TransitionMsg``, waits
+for the ``learner/weights`` (141 floats) a learner echo sends back with its ``learner/stats``,
+then sends the ``explorer/action``; and the run's real recorder (``irl.services.recorder``,
+writing its MCAP) takes every message. No policy, no plant dynamics, no learning: what is left
+of the pipeline's step is the bus's.
 """
 
 from __future__ import annotations
@@ -53,6 +63,38 @@ while True:  # first the services' path, until the sentinel state
                 logphi=-1.6, weights_version=s.step)
 while (b := raw.get()) != b"stop":  # then raw bytes, until b"stop"
     pub.put(b)
+bus.close()
+"""
+
+STEP_ECHO = """
+import json, sys
+from irl.core.config import RunConfig
+from irl.messages import PlantState, PolicyWeights, TransitionMsg
+from irl.services.bus import Bus
+cfg, role = RunConfig.model_validate(json.loads(sys.argv[1])), sys.argv[2]
+bus = Bus(cfg, role)
+W = [0.01 * k for k in range(141)]
+if role == "explorer":
+    states, weights = bus.subscribe("plant/state"), bus.subscribe("learner/weights")
+    bus.declare_alive()
+    while (s := states.get(PlantState, cfg.run_id, timeout=None)).trial_step != 999_999_999:
+        bus.publish("explorer/transition", s.plant_time, step=s.step, trial=0, x=s.x,
+                    u=[0.25], r=0.5, x_next=s.x, logphi=-1.6, terminal=False, truncated=False,
+                    weights_version=s.step)
+        w = weights.get(PolicyWeights, cfg.run_id, timeout=None)
+        bus.publish("explorer/action", s.plant_time, step=s.step, u=[0.0], theta=[0.0],
+                    logphi=-1.6, weights_version=w.version)
+    bus.publish("explorer/transition", 0.0, step=0, trial=0, x=[], u=[], r=0.0, x_next=[],
+                logphi=0.0, terminal=True, truncated=False, weights_version=0)  # the sentinel
+else:  # learner
+    trs = bus.subscribe("explorer/transition")
+    bus.declare_alive()
+    while (m := trs.get(TransitionMsg, cfg.run_id, timeout=None)).x:
+        bus.publish("learner/weights", m.plant_time, version=m.step + 1, algorithm="rawc",
+                    n_params=len(W), weights=W)
+        bus.publish("learner/stats", m.plant_time, version=m.step + 1, db_size=m.step + 1,
+                    updates=1, owed=1, total_updates=m.step + 1, mean_abs_td=0.1, mean_rho=1.0,
+                    updates_per_s=0.0)
 bus.close()
 """
 
@@ -99,13 +141,72 @@ def raw_path(session: zenoh.Session, n: int, pause: float = 0.0) -> list[float]:
     return out
 
 
+def step_floor(n: int) -> None:
+    """The lockstep step's messages echoed between plant, explorer, learner and recorder."""
+    import tempfile
+    from pathlib import Path
+
+    from irl.services.launcher import _spawn, _stop
+
+    tmp = Path(tempfile.mkdtemp())
+    cfg = build_config("cartpole-rawc", {"run_id": "bench-step", "recordings_dir": str(tmp),
+                                         "zenoh.base_port": free_port_block()})
+    cfg_path = tmp / "config.json"
+    cfg_path.write_text(cfg.model_dump_json())
+    with open(tmp / "recorder.log", "w") as log:
+        recorder = _spawn("recorder", cfg_path, log)
+    echoes = [subprocess.Popen([sys.executable, "-c", STEP_ECHO, cfg.model_dump_json(), r])
+              for r in ("explorer", "learner")]
+    bus = Bus(cfg, "plant")
+    try:
+        actions = bus.subscribe("explorer/action")
+        if not bus.wait_alive(["explorer", "learner", "recorder"], timeout=60):
+            raise SystemExit("the echo processes did not come up")
+        time.sleep(0.5)
+        step = 0
+
+        def steps(k: int) -> list[float]:
+            nonlocal step
+            out = []
+            for _ in range(k):
+                t0 = time.perf_counter()
+                bus.publish("plant/state", 0.1 * step, step=step, trial=0, trial_step=step,
+                            x=X, reward=0.5, deadline_misses=0)
+                while actions.get(Action, cfg.run_id, timeout=5.0).step != step:
+                    pass
+                out.append(time.perf_counter() - t0)
+                step += 1
+            return out
+
+        steps(200)  # warm-up
+        t = steps(n)
+        bus.publish("plant/state", 0.0, step=0, trial=0, trial_step=999_999_999, x=X,
+                    deadline_misses=0)
+    finally:
+        for e in echoes:
+            e.wait(timeout=10)
+        bus.close()
+        _stop(recorder, 10)
+    a = np.array(t) * 1e3
+    size = (tmp / "bench-step.mcap").stat().st_size
+    print(f"{n} lockstep steps' messages (state, transition, weights + stats, action; the "
+          "recorder writing them), one step at a time:")
+    print(f"  step p50 {np.median(a):.3f}  p99 {np.percentile(a, 99):.3f} ms; "
+          f"{1e3 / a.mean():,.0f} steps/s; MCAP {size / (n + 200):.0f} B a step")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=5000, help="round trips per path")
     ap.add_argument("--pause", type=float, default=0.0,
                     help="seconds between round trips (0.1: the control period, both sides idle "
                     "in between as in realtime)")
+    ap.add_argument("--step", action="store_true",
+                    help="the lockstep step's floor: its messages between four processes")
     a = ap.parse_args()
+    if a.step:
+        step_floor(a.n)
+        return
     cfg = build_config("cartpole-rawc", {"run_id": "bench-bus",
                                          "zenoh.base_port": free_port_block()})
     echo = subprocess.Popen([sys.executable, "-c", ECHO, cfg.model_dump_json()])
