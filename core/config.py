@@ -13,6 +13,7 @@ from pydantic import (
     ConfigDict,
     Field,
     PositiveFloat,
+    PrivateAttr,
     TypeAdapter,
     ValidationError,
     model_validator,
@@ -327,14 +328,25 @@ class StopConfig(_Strict):
     average: float | None = Field(
         None, description="stop once the step-weighted average of the last 10 trials reaches it"
     )
+    after_average: int = Field(
+        0, ge=0, description="... and this many trials more (the late average, the bound "
+        "hits); ``trials`` still caps the run"
+    )
+    _hit: int | None = PrivateAttr(None)  # trials after which the average was first reached
 
     def reached(self, rewards: list[float], steps: list[int]) -> bool:
-        """The trial-count or average-reinforcement stop condition (spec-deviations 14)."""
-        if self.trials is not None and len(rewards) >= self.trials:
+        """The trial-count or average-reinforcement stop condition (spec-deviations 14), in
+        plant terms only; called after every trial, in order."""
+        n = len(rewards)
+        if self.trials is not None and n >= self.trials:
             return True
-        if self.average is None or len(rewards) < 10:
+        if self.average is None or n < 10:
             return False
-        return sum(rewards[-10:]) / sum(steps[-10:]) >= self.average
+        if self._hit is not None and self._hit > n:  # another run's lists: start again
+            self._hit = None
+        if self._hit is None and sum(rewards[-10:]) / sum(steps[-10:]) >= self.average:
+            self._hit = n
+        return self._hit is not None and n >= self._hit + self.after_average
 
 
 class ZenohConfig(_Strict):

@@ -84,8 +84,15 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, help="runs at a time (one core each)")
     p.add_argument("--out", default="runs", help="directory for per-seed JSON curves and PNG")
 
+    p = sub.add_parser("sweep", help="profiles x seeds x overrides, each run a Ray task")
+    p.add_argument("spec", help="a sweep TOML (docs/results/sweeps/*.toml)")
+    p.add_argument("--address", help="a running Ray cluster's (default: a local Ray on this "
+                   "machine's cores)")
+    p.add_argument("--jobs", type=int, help="local Ray: runs at a time (default: the cores)")
+
     p = sub.add_parser("results", help="results tables and curves from `irl train` outputs")
-    p.add_argument("runs", nargs="+", help="JSON files written by irl train")
+    p.add_argument("runs", nargs="+", help="JSON files written by irl train or irl sweep, or "
+                   "folders of them")
     p.add_argument("--plot", help="PNG of the mean learning curves per algorithm")
     p.add_argument("--first", type=int, help="use only each run's first N trials")
     p.add_argument("--window", type=int, default=10,
@@ -194,6 +201,13 @@ def _train(a: argparse.Namespace) -> None:
     train_many(cfgs, a.out, a.jobs)
 
 
+def _sweep(a: argparse.Namespace) -> None:
+    from irl.tools.sweep import sweep
+
+    if sweep(a.spec, address=a.address, jobs=a.jobs):
+        raise SystemExit(1)
+
+
 def _results(a: argparse.Namespace) -> None:
     from irl.tools.results import report
 
@@ -245,5 +259,6 @@ def _router(a: argparse.Namespace) -> None:
     serve(a.config, a.listen)
 
 
-COMMANDS = {"launch": _launch, "learn": _learn, "train": _train, "results": _results,
-            "evaluate": _evaluate, "replay": _replay, "service": _service, "router": _router}
+COMMANDS = {"launch": _launch, "learn": _learn, "train": _train, "sweep": _sweep,
+            "results": _results, "evaluate": _evaluate, "replay": _replay, "service": _service,
+            "router": _router}

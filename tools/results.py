@@ -46,6 +46,20 @@ def load_run(path: Path) -> dict:
     return {"path": path, "config": cfg, **col}
 
 
+def run_files(paths: list[str]) -> list[Path]:
+    """The run JSONs named, a folder standing for every run JSON in it (``irl sweep``'s)."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out += sorted(q for q in p.glob("*.json")
+                          if q.is_file() and not q.name.endswith(".weights.json"))
+        else:
+            out.append(p)
+    if not out:
+        raise ConfigError(f"no run JSON in {' '.join(paths)}")
+    return out
+
+
 def run_row(run: dict, threshold: float, late=(200, 300)) -> dict:
     r, s, term = np.array(run["total_reward"]), np.array(run["steps"]), np.array(run["terminal"])
     hit = trials_to_threshold(r, s, threshold)
@@ -162,7 +176,7 @@ def report(paths: list[str], out: str | None, threshold: float | None = None,
     """Tables (per run, per algorithm) and, with ``out``, the curves; ``first`` keeps only each
     run's first trials (to compare runs of different lengths); ``window`` smooths the curves
     only (the tables' thresholds are always over 10 trials)."""
-    runs = [load_run(Path(p)) for p in paths]
+    runs = [load_run(p) for p in run_files(paths)]
     plant = plant_of(runs)
     threshold = thesis_threshold(plant) if threshold is None else threshold
     if first is not None:
