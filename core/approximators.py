@@ -38,14 +38,18 @@ class FlatParams:
 
 
 class ArctanMLP(FlatParams):
-    def __init__(self, n_in: int, n_hidden: int, n_out: int, rng: np.random.Generator) -> None:
+    def __init__(self, n_in: int, n_hidden: int, n_out: int, rng: np.random.Generator,
+                 init_variance: float | None = None) -> None:
+        """Hidden weights and biases drawn from N(0, init_variance), 1/n_in by default (7.1,
+        SPEC-NOTES 13); the output layer starts at zero."""
         self.n_in, self.n_hidden, self.n_out = n_in, n_hidden, n_out
         self.shapes = [(n_hidden, n_in), (n_hidden,), (n_out, n_hidden), (n_out,)]
         sizes = [int(np.prod(s)) for s in self.shapes]
         self.n_params = sum(sizes)
         self.params = torch.zeros(self.n_params, dtype=DTYPE)
         self.W1, self.b1, self.W2, self.b2 = self._views(self.params)
-        hidden = rng.normal(0.0, np.sqrt(1.0 / n_in), size=sizes[0] + sizes[1])
+        var = 1.0 / n_in if init_variance is None else init_variance
+        hidden = rng.normal(0.0, np.sqrt(var), size=sizes[0] + sizes[1])
         self.params[: sizes[0] + sizes[1]] = torch.from_numpy(hidden)
         # One gradient buffer reused by every vjp call: small-op overhead dominates here.
         self._grad = torch.empty(self.n_params, dtype=DTYPE)

@@ -143,6 +143,11 @@ class _AlgorithmBase(_Strict):
     beta_critic: float = Field(
         1e-3, gt=0, description="beta^V, step per sample (AD-HDP: beta^Q, Table 7.8)"
     )
+    hidden_init_variance: float | None = Field(
+        None, gt=0, description="variance of the networks' initial hidden weights and biases "
+        "(7.1): None = 1/d, d the network's input dimension; the text prints N(0, 1) "
+        "(SPEC-NOTES 13: a reading to choose per plant, the profiles say which)"
+    )
     backend: Literal["torch", "numba"] = Field(
         "torch", description="the learner's arithmetic: 'numba', compiled kernels "
         "(core/kernels), or 'torch', the readable reference they are tested equal to"
