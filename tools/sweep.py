@@ -55,12 +55,21 @@ class Run:
         return f"{self.cfg.run_id} seed {self.cfg.seed}"
 
     def finished(self) -> bool:
-        """Its JSON is there, says finished, and was run with this very config."""
+        """Its JSON is there, says finished, and was run with this config (read as a config:
+        a field added since with its default is no change)."""
         try:
             d = json.loads(self.json.read_text())
-        except (OSError, ValueError):
+            return d.get("finished") is True and same_config(d["config"], self.cfg)
+        except (OSError, ValueError, KeyError, TypeError):
             return False
-        return d.get("finished") is True and d.get("config") == self.cfg.model_dump(mode="json")
+
+
+def same_config(recorded: dict[str, Any], cfg: RunConfig) -> bool:
+    """Whether a run JSON's config is ``cfg``, fields added since taking their defaults."""
+    try:
+        return RunConfig.from_recorded(recorded) == cfg
+    except ValueError:  # not a config (pydantic's ValidationError is one)
+        return False
 
 
 def load_spec(path: str | Path) -> tuple[Path, list[Run]]:
