@@ -24,12 +24,15 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--sched", choices=["nice", "fifo"], default="nice",
                     help="the control processes' priority (config control_sched)")
+    ap.add_argument("--spin", type=float, default=0.0, metavar="MS",
+                    help="the plant spins the last MS before a deadline (deadline_spin_ms)")
     a = ap.parse_args()
     cfg = build_config("cartpole-irawc", {
         "run_id": "bench-10ms", "recordings_dir": tempfile.mkdtemp(), "clock": "realtime",
         "plant.params": {"dt": 0.01}, "stop.duration_s": a.seconds, "stop.trials": CLEAR,
         "stop.average": CLEAR, "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
-        "zenoh.base_port": free_port_block(), "control_sched": a.sched})
+        "zenoh.base_port": free_port_block(), "control_sched": a.sched,
+        "deadline_spin_ms": a.spin})
     res = launch(cfg, quiet=True)
     st = [m for _t, m in iter_messages(res.recording, {"plant/state"})]
     t = np.array([s.wall_time for s in st])

@@ -58,14 +58,16 @@ def lockstep(trials: int) -> None:
               "per transition")
 
 
-def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice") -> None:
+def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
+             spin_ms: float = 0.0) -> None:
     tmp = tempfile.mkdtemp()
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
     cfg = build_config("cartpole-irawc", {
         "run_id": "bench-rt", "recordings_dir": tmp, "clock": "realtime",
         "stop.duration_s": seconds, "stop.trials": CLEAR, "stop.average": CLEAR,
         "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
-        "zenoh.base_port": free_port_block(), "zenoh.control_qos": qos, "control_sched": sched})
+        "zenoh.base_port": free_port_block(), "zenoh.control_qos": qos, "control_sched": sched,
+        "deadline_spin_ms": spin_ms})
     try:
         res = launch(cfg, quiet=True)
     finally:
@@ -80,7 +82,8 @@ def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice
     lat = np.array([s.action_latency for s in st if s.action_latency is not None]) * 1e3
     faults = sum(s.fault for s in st)
     print(f"{len(st)} states over {t[-1] - t[0]:.1f} s; deadline misses {st[-1].deadline_misses}; "
-          f"faults {faults}; {hogs} CPU hogs; control QoS {'on' if qos else 'off'}, {sched}; "
+          f"faults {faults}; {hogs} CPU hogs; control QoS {'on' if qos else 'off'}, {sched}, "
+          f"spin {spin_ms:g} ms; "
           f"load average at the end {load[0]:.1f} {load[1]:.1f}")
     print(f"period: mean {period.mean():.4f} ms, |period - 100 ms| p50 {np.median(dev):.3f} "
           f"p99 {np.percentile(dev, 99):.3f} max {dev.max():.3f} ms")
@@ -125,13 +128,16 @@ def main() -> None:
                     help="states and actions without Zenoh REAL_TIME priority and express")
     ap.add_argument("--sched", choices=["nice", "fifo"], default="nice",
                     help="realtime: the control processes' priority (config control_sched)")
+    ap.add_argument("--spin", type=float, default=0.0, metavar="MS",
+                    help="realtime: the plant spins the last MS before a deadline "
+                    "(config deadline_spin_ms)")
     a = ap.parse_args()
     if a.mode == "lockstep":
         lockstep(a.trials)
     elif a.mode == "intensity":
         intensity(a.trials)
     else:
-        realtime(a.seconds, a.hogs, not a.no_qos, a.sched)
+        realtime(a.seconds, a.hogs, not a.no_qos, a.sched, a.spin)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from pydantic import (
     PrivateAttr,
     TypeAdapter,
     ValidationError,
+    field_validator,
     model_validator,
 )
 
@@ -143,15 +144,26 @@ class _AlgorithmBase(_Strict):
     beta_critic: float = Field(
         1e-3, gt=0, description="beta^V, step per sample (AD-HDP: beta^Q, Table 7.8)"
     )
-    hidden_init_variance: float | None = Field(
-        None, gt=0, description="variance of the networks' initial hidden weights and biases "
-        "(7.1): None = 1/d, d the network's input dimension; the text prints N(0, 1) "
+    hidden_init_variance: PositiveFloat | Literal["1/d"] = Field(
+        "1/d", description="variance of the networks' initial hidden weights and biases (7.1): "
+        "'1/d', d the network's input dimension, or a number; the text prints N(0, 1) "
         "(SPEC-NOTES 13: a reading to choose per plant, the profiles say which)"
     )
     backend: Literal["torch", "numba"] = Field(
         "torch", description="the learner's arithmetic: 'numba', compiled kernels "
         "(core/kernels), or 'torch', the readable reference they are tested equal to"
     )
+
+    @field_validator("hidden_init_variance", mode="before")
+    @classmethod
+    def _init_variance(cls, v: Any) -> Any:
+        return "1/d" if v is None else v  # None: how the first runs with the field wrote 1/d
+
+    @property
+    def init_variance(self) -> float | None:
+        """The initial hidden weights' variance, None for 1/d (ArctanMLP's default)."""
+        v = self.hidden_init_variance
+        return None if v == "1/d" else float(v)
 
     @model_validator(mode="after")
     def _has_kernel(self) -> _AlgorithmBase:
@@ -446,6 +458,13 @@ class RunConfig(_Strict):
         "the real-time policy SCHED_FIFO (docs/benchmarks.md: state -> action p50 2.7-3.0 -> "
         "1.9-2.0 ms, p99 6.0-6.8 -> 4.2-5.0 ms on a 2-core VM; not the default, as at a 10 ms "
         "period it did not miss fewer deadlines)"
+    )
+    deadline_spin_ms: float = Field(
+        0.0, ge=0, description="realtime: the plant sleeps to this long before a state's "
+        "deadline and spins the rest (at most action_guard_ms): no late wake-up, at this CPU "
+        "cost a period. docs/benchmarks.md: 2 ms takes the period's jitter p99 from ~1 ms to "
+        "0.06-0.19 ms; under nice it raised latency p99 (4.6-5.0 -> 6.5-6.8 ms), under "
+        "control_sched = fifo hardly (3.8 -> 4.3 ms)"
     )
     fault_misses: int = Field(
         3, ge=1, description="realtime: this many missed actions in a row are a control fault"

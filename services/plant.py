@@ -81,8 +81,8 @@ class RealtimeClock:
 
     realtime = True
 
-    def __init__(self, dt: float, guard: float) -> None:
-        self.dt, self.guard = dt, guard
+    def __init__(self, dt: float, guard: float, spin: float = 0.0) -> None:
+        self.dt, self.guard, self.spin = dt, guard, min(spin, guard)
         self.t0 = time.monotonic() + 0.05
 
     def deadline(self, step: int) -> float:
@@ -92,8 +92,14 @@ class RealtimeClock:
         return self.deadline(step + 1) - self.guard
 
     def wait_for(self, step: int) -> None:
-        while (left := self.deadline(step) - time.monotonic()) > 0:
+        """Sleep to ``spin`` before the deadline, then spin to it: a sleeping process wakes up
+        late (a halted vCPU: up to ~1.5 ms here). The spin holds the GIL, so it stays within
+        the guard: by then the action of the period is in, or missed."""
+        deadline = self.deadline(step)
+        while (left := deadline - self.spin - time.monotonic()) > 0:
             time.sleep(min(left, 0.05))
+        while time.monotonic() < deadline:
+            pass
 
     def regrid(self, step: int) -> int:
         """After parking: back on the grid, at the first deadline still ahead."""
@@ -121,7 +127,8 @@ class PlantLoop:
         t_wait = time.monotonic() + 5.0  # the token the start-up query saw, on the subscriber too
         while not self.live.is_alive("explorer") and time.monotonic() < t_wait and not stop():
             time.sleep(POLL_S)
-        self.clock = (RealtimeClock(self.plant.dt, self.cfg.action_guard_ms / 1000.0)
+        self.clock = (RealtimeClock(self.plant.dt, self.cfg.action_guard_ms / 1000.0,
+                                    self.cfg.deadline_spin_ms / 1000.0)
                       if self.cfg.clock == "realtime" else LockstepClock())
         self.log.info("all peers alive: stepping (%s clock)", self.cfg.clock)
         self.bus.publish("plant/trial", 0.0, kind="start", trial=self.trial)

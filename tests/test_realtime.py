@@ -11,18 +11,24 @@ from irl.tools.profiles import CLEAR
 from tests.conftest import launch_config
 
 
-@pytest.mark.realtime
-def test_realtime_period_holds_with_the_learner_busy(tmp_path):
-    # n1 and n_inf so large that the internal loop never catches up: the learner is always busy.
-    cfg = launch_config(tmp_path, "rt1", **{
-        "clock": "realtime", "stop.duration_s": 20.0, "stop.trials": CLEAR, "stop.average": CLEAR,
-        "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
+def _busy_learner_run(tmp_path, run_id: str, seconds: float, **extra):
+    """A realtime cart-pole IRAWC run of ``seconds`` whose learner is always busy (n1 and
+    n_inf so large that the internal loop never catches up): its states and statistics."""
+    cfg = launch_config(tmp_path, run_id, **{
+        "clock": "realtime", "stop.duration_s": seconds, "stop.trials": CLEAR,
+        "stop.average": CLEAR, "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000, **extra,
     })
     res = launch(cfg, quiet=True)
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     states, stats = [], []
     for topic, m in iter_messages(res.recording, {"plant/state", "learner/stats"}):
         (states if topic == "plant/state" else stats).append(m)
+    return states, stats
+
+
+@pytest.mark.realtime
+def test_realtime_period_holds_with_the_learner_busy(tmp_path):
+    states, stats = _busy_learner_run(tmp_path, "rt1", 20.0)
     t = np.array([s.wall_time for s in states])
     period = np.diff(t)
     lat = np.array([s.action_latency for s in states if s.action_latency is not None])
@@ -68,16 +74,7 @@ def test_a_10_ms_period_holds_with_the_learner_busy(tmp_path):
     """The cart-pole at ``plant.params.dt = 0.01`` (100 Hz) while the learner saturates a core:
     states on their absolute deadlines, actions in time. Tolerances for a busy 2-core machine;
     the quiet figures are in docs/benchmarks.md (``python -m benchmarks.period10``)."""
-    cfg = launch_config(tmp_path, "rt10", **{
-        "clock": "realtime", "plant.params": {"dt": 0.01}, "stop.duration_s": 8.0,
-        "stop.trials": CLEAR, "stop.average": CLEAR,
-        "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
-    })
-    res = launch(cfg, quiet=True)
-    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
-    states, stats = [], []
-    for topic, m in iter_messages(res.recording, {"plant/state", "learner/stats"}):
-        (states if topic == "plant/state" else stats).append(m)
+    states, stats = _busy_learner_run(tmp_path, "rt10", 8.0, **{"plant.params": {"dt": 0.01}})
     t = np.array([s.wall_time for s in states])
     dev = np.abs(np.diff(t) - 0.01)
     lat = np.array([s.action_latency for s in states if s.action_latency is not None])
