@@ -85,7 +85,7 @@ def make_actor(cfg: RunConfig, plant: Plant, rng: np.random.Generator) -> Arctan
         return BlendPDPolicy(rng, blend_divisor=plant.p.blend_divisor)  # type: ignore[return-value]
     dim = make_policy_distribution(cfg, plant).dim
     return ArctanMLP(plant.feature_dim, cfg.algorithm.hidden_actor, dim, rng,
-                     cfg.algorithm.hidden_init_variance)
+                     cfg.algorithm.init_variance)
 
 
 def make_policy_distribution(cfg: RunConfig, plant: Plant) -> ActionDistribution:

@@ -229,4 +229,7 @@ def _variant(run: dict, with_variance: bool = False) -> str:
     tags = [] if plain else [f"minibatch {mb}"]
     if with_variance:
         tags.append(f"variance {_variance(run):g}")
+    init = run["config"]["algorithm"].get("hidden_init_variance")
+    if init not in (None, "1/d"):  # SPEC-NOTES 13: the initial hidden weights' variance
+        tags.append(f"initial weights N(0, {init:g})")
     return f" ({', '.join(tags)})" if tags else ""

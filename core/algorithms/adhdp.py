@@ -61,7 +61,7 @@ class ADHDP(OneStepACD):
         n_x, hidden = self.plant.feature_dim, self.a.hidden_critic
         self.rng.normal(0.0, np.sqrt(1.0 / n_x), size=hidden * (n_x + 1))  # V's draws, dropped
         return ArctanMLP(n_x + self.plant.action_dim, hidden, 1, self.rng,
-                         self.a.hidden_init_variance)
+                         self.a.init_variance)
 
     def step(self, X: torch.Tensor, u: torch.Tensor, r: float, Xn: torch.Tensor,
              terminal: bool) -> None:

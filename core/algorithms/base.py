@@ -83,7 +83,7 @@ class Algorithm(Stateful, ABC):
         drawn from ``self.rng`` right after the actor's. AD-HDP learns Q(x, u) instead and
         overrides this (adhdp.py); OLM-HDP uses this V (Table 7.6 steps 4, 5)."""
         return ArctanMLP(self.plant.feature_dim, self.a.hidden_critic, 1, self.rng,
-                         self.a.hidden_init_variance)
+                         self.a.init_variance)
 
     @abstractmethod
     def observe(self, tr: Transition) -> int:

@@ -50,7 +50,7 @@ class OLMHDP(OneStepACD):
     def __init__(self, cfg: RunConfig, plant: Plant, seed: int) -> None:
         super().__init__(cfg, plant, seed)
         d_in = plant.feature_dim + plant.action_dim
-        v = self.a.hidden_init_variance
+        v = self.a.init_variance
         self.model_r = ArctanMLP(d_in, self.a.hidden_r, 1, self.rng, v)
         self.model_s = ArctanMLP(d_in, self.a.hidden_s, plant.feature_dim, self.rng, v)
         if self.a.backend == "numba":  # steps 3-5 compiled, tested equal to ``step`` below
