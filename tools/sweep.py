@@ -164,8 +164,7 @@ def _follow(futures: dict, total: int, stream) -> int:
     """Wait for the runs, a line per finished one and the sweep's progress."""
     import ray
 
-    t0, done, failed, durations = time.monotonic(), 0, [], []
-    started = {f: t0 for f in futures}
+    t0, done, failed = time.monotonic(), 0, []
     slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
     pending = list(futures)
     while pending:
@@ -175,15 +174,14 @@ def _follow(futures: dict, total: int, stream) -> int:
             try:
                 ray.get(f)
                 done += 1
-                durations.append(time.monotonic() - started[f])
                 status = "done"
             except Exception as e:  # the run's own error, reported; the sweep goes on
                 failed.append(run.name)
                 status = "FAILED: " + " ".join(str(getattr(e, "cause", e) or e).split())[-300:]
             left = total - done - len(failed)
             eta = ""
-            if durations and left:
-                s = sum(durations) / len(durations) * left / slots
+            if left:  # from the sweep's throughput so far (runs queue behind the slots)
+                s = (time.monotonic() - t0) / (done + len(failed)) * left
                 eta = f", about {s / 60:.0f} min left" if s >= 90 else f", about {s:.0f} s left"
             print(f"[{done + len(failed)}/{total}] {run.name}: {status}  ({done} done, "
                   f"{min(left, slots)} running, {len(failed)} failed{eta})", file=stream,
