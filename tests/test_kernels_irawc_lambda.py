@@ -57,7 +57,10 @@ def _pair(profile: str, **overrides) -> tuple[IRAWCLambda, IRAWCLambda]:
 def _assert_same_learning(t: IRAWCLambda, nb: IRAWCLambda, w0: dict[str, np.ndarray]) -> None:
     for net in ("actor", "critic"):
         wt, wn = getattr(t, net).get_flat(), getattr(nb, net).get_flat()
-        np.testing.assert_allclose(wn, wt, rtol=RTOL, atol=0, err_msg=net)
+        # Norm-wise: a weight near zero is a cancelled sum of terms of the vector's scale, and
+        # the kernel's summation order differs from torch's (the MIMO profiles' N(0, 1) initial
+        # weights gave 4.08432793923e-05 against ...40688e-05, 1e-14 apart, 3.6e-10 relative).
+        np.testing.assert_allclose(wn, wt, rtol=RTOL, atol=RTOL * np.abs(wt).max(), err_msg=net)
         # the steps themselves (MIMO's actor moves by 1e-6 of its weights: check the move)
         step = wt - w0[net]
         assert np.abs(step).max() > 0, net

@@ -39,8 +39,10 @@ def test_report_tables_and_plot_from_run_files(tmp_path):
 
     paths = []
     for seed, n in ((1, 40), (2, 60)):
-        # minibatch at the default, so that the rows carry no tag (the profile's 32 would)
-        cfg = build_config("mimo-irawc", {"seed": seed, "algorithm.minibatch": 1}).model_dump(
+        # minibatch and initial weights at the defaults, so that the rows carry no tag (the
+        # profile's minibatch 32 and N(0, 1) would)
+        cfg = build_config("mimo-irawc", {"seed": seed, "algorithm.minibatch": 1,
+                                          "algorithm.hidden_init_variance": "1/d"}).model_dump(
             mode="json")
         # Reward per step rises from -1 to 0 over the run: the -0.115 level comes at a known trial.
         rows = [[200, -200 * (1 - k / n), False, float(k), [0.0] * 5] for k in range(n)]
@@ -68,7 +70,8 @@ def test_runs_of_one_algorithm_with_different_variances_are_told_apart(tmp_path)
     paths = []
     for seed, var in ((1, 0.003), (2, 0.003), (3, 0.001)):
         cfg = build_config("mimo-irawc", {"seed": seed, "distribution.variance": var,
-                                          "algorithm.minibatch": 1})  # no minibatch tag
+                                          "algorithm.minibatch": 1,  # no minibatch tag,
+                                          "algorithm.hidden_init_variance": "1/d"})  # nor this
         rows = [[200, -100.0, False, 1.0, [0.0] * 5]] * 12
         path = tmp_path / f"v{seed}.json"
         path.write_text(json.dumps({"config": cfg.model_dump(mode="json"), "columns": [
