@@ -104,9 +104,10 @@ class WeightsFilter:
 
     def keep(self, key_expr: str, payload: bytes, msg, publish_ns: int) -> bool:
         """Whether to write this message now; a skipped version is held as the newest."""
-        if not isinstance(msg, PolicyWeights) or msg.version % self.every == 0:
-            if isinstance(msg, PolicyWeights):
-                self.held = None
+        if not isinstance(msg, PolicyWeights):
+            return True
+        if msg.version % self.every == 0:
+            self.held = None  # a newer version is written: nothing left to write at the end
             return True
         self.held = (key_expr, payload, publish_ns)
         return False
@@ -150,8 +151,9 @@ def run(cfg: RunConfig) -> None:
                 # Only valid messages of this run are recorded (the learner rebuilds from the
                 # file, viewers read it): the bytes as they travelled, under their schema.
                 elif (msg := inbox.decode(payload, topic_of(k).model, cfg.run_id)) is not None:
-                    if weights.keep(k, payload, msg, int(msg.wall_time * 1e9)):
-                        rec.write(k, payload, int(msg.wall_time * 1e9))
+                    publish_ns = int(msg.wall_time * 1e9)
+                    if weights.keep(k, payload, msg, publish_ns):
+                        rec.write(k, payload, publish_ns)
                     last_valid = time.monotonic()
             if rec.count and time.monotonic() - rec.last_flush >= FLUSH_PERIOD_S:
                 rec.flush()
