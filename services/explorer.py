@@ -27,7 +27,7 @@ from irl.core.seeding import derive_seeds
 from irl.core.transitions import TransitionBuilder
 from irl.messages import PlantState, PolicyWeights
 from irl.services.bus import Bus, Inbox, Liveness
-from irl.services.process import StopFlag, raise_priority, setup_logging
+from irl.services.process import GcPauses, StopFlag, raise_priority, setup_logging
 
 
 def run(cfg: RunConfig) -> None:
@@ -44,7 +44,10 @@ def run(cfg: RunConfig) -> None:
     live = bus.watch_alive()
     try:
         if bus.wait_alive(["recorder", "learner"], timeout=60, stop=stop):
-            Explorer(cfg, bus, states, weights, live, log).run(stop)
+            explorer = Explorer(cfg, bus, states, weights, live, log)
+            pauses = GcPauses().freeze()
+            explorer.run(stop)
+            log.info("%s", pauses)
     finally:
         bus.close()
 

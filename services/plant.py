@@ -34,7 +34,7 @@ from irl.core.plants.base import label_of
 from irl.core.seeding import derive_seeds
 from irl.messages import Action
 from irl.services.bus import Bus, Inbox, Liveness
-from irl.services.process import StopFlag, raise_priority, setup_logging
+from irl.services.process import GcPauses, StopFlag, raise_priority, setup_logging
 
 
 def run(cfg: RunConfig) -> None:
@@ -52,7 +52,10 @@ def run(cfg: RunConfig) -> None:
                 log.error("peers did not come up within 60 s")
                 raise SystemExit(1)
             return
-        PlantLoop(cfg, bus, actions, live, log).run(stop)
+        loop = PlantLoop(cfg, bus, actions, live, log)
+        pauses = GcPauses().freeze()
+        loop.run(stop)
+        log.info("%s", pauses)
     finally:
         bus.close()
 

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 from pydantic import ValidationError
@@ -46,6 +48,37 @@ def raise_priority(log: logging.Logger, increment: int = -10, *, fifo: bool = Fa
     except PermissionError:
         log.warning("could not raise CPU priority (%s): running at the default",
                     "SCHED_FIFO" if fifo else f"nice {increment}")
+
+
+class GcPauses:
+    """Keeps the garbage collector off the control path: ``freeze`` collects once and moves
+    every object alive (the imported modules and their machinery: about 210 000 objects once
+    the services' modules are imported) into the permanent generation, so a later full
+    collection scans only what the loop itself keeps. Without it a full collection of that heap
+    takes 20-65 ms here, two to six 10 ms control periods. Measured, the loops allocate so
+    little that no collection runs in them at all (the log line at the end says how many did,
+    and the longest), so this is insurance for a loop that keeps more, not a figure of
+    ``docs/benchmarks.md``."""
+
+    def __init__(self) -> None:
+        self.count, self.longest, self._t0 = 0, 0.0, 0.0
+
+    def freeze(self) -> GcPauses:
+        gc.collect()
+        gc.freeze()
+        gc.callbacks.append(self._on_gc)
+        return self
+
+    def _on_gc(self, phase: str, _info: dict) -> None:
+        if phase == "start":
+            self._t0 = time.perf_counter()
+        else:
+            self.count += 1
+            self.longest = max(self.longest, time.perf_counter() - self._t0)
+
+    def __str__(self) -> str:
+        return (f"{self.count} garbage collections after the heap was frozen, the longest "
+                f"{self.longest * 1e3:.2f} ms")
 
 
 def setup_logging(process: str) -> logging.Logger:
