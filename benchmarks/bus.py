@@ -13,6 +13,11 @@ into Zenoh's and ours. Printed: the round trip (one state out, its action back) 
 in ms and round trips per second, one at a time as in lockstep. The lockstep pipeline does two
 such exchanges a step (state -> action, transition -> weights) and the realtime latency one.
 
+    python -m benchmarks.bus --pause 0.1 --hogs 2 --sched fifo
+
+The same beside two CPU burners with both processes SCHED_FIFO: the floor of the realtime
+latency target "p99 at most 2 ms beside two burners".
+
     python -m benchmarks.bus --step [--n 3000]
 
 The lockstep step's own floor: the same messages between the same processes through the same
@@ -27,7 +32,9 @@ of the pipeline's step is the bus's.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
+import os
 import queue
 import subprocess
 import sys
@@ -42,8 +49,12 @@ from irl.tools.profiles import build_config
 from tests.conftest import free_port_block
 
 ECHO = """
-import json, queue, sys
+import json, os, queue, sys
 import zenoh
+if sys.argv[2] == "fifo":  # before the session, so that its threads inherit it
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+if sys.argv[3] == "freeze":
+    import gc
 from irl.core.config import RunConfig
 from irl.messages import PlantState
 from irl.services.bus import Bus
@@ -55,6 +66,8 @@ bus.session.declare_subscriber("bench/raw/state", lambda s: raw.put(s.payload.to
 pub = bus.session.declare_publisher("bench/raw/action", priority=zenoh.Priority.REAL_TIME,
                                     express=True)
 bus.declare_alive()
+if sys.argv[3] == "freeze":
+    gc.freeze()
 while True:  # first the services' path, until the sentinel state
     s = states.get(PlantState, cfg.run_id, timeout=None)
     if s.trial_step == 999_999_999:
@@ -203,13 +216,23 @@ def main() -> None:
                     "in between as in realtime)")
     ap.add_argument("--step", action="store_true",
                     help="the lockstep step's floor: its messages between four processes")
+    ap.add_argument("--sched", choices=["nice", "fifo"], default="nice",
+                    help="fifo: both processes SCHED_FIFO 10, as control_sched = 'fifo'")
+    ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside it")
+    ap.add_argument("--gc", choices=["default", "freeze"], default="default",
+                    help="freeze: gc.freeze() in both processes once they are up")
     a = ap.parse_args()
     if a.step:
         step_floor(a.n)
         return
     cfg = build_config("cartpole-rawc", {"run_id": "bench-bus",
                                          "zenoh.base_port": free_port_block()})
-    echo = subprocess.Popen([sys.executable, "-c", ECHO, cfg.model_dump_json()])
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+               for _ in range(a.hogs)]
+    if a.sched == "fifo":
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+    echo = subprocess.Popen([sys.executable, "-c", ECHO, cfg.model_dump_json(), a.sched,
+                             a.gc])
     bus = Bus(cfg, "plant")
     try:
         actions = bus.subscribe("explorer/action")
@@ -217,6 +240,8 @@ def main() -> None:
             raise SystemExit("the echo process did not come up")
         time.sleep(0.5)
         services_path(bus, actions, cfg.run_id, 200)  # warm-up: connections, first messages
+        if a.gc == "freeze":
+            gc.freeze()
         svc = services_path(bus, actions, cfg.run_id, a.n, a.pause)
         bus.publish("plant/state", 0.0, step=0, trial=0, trial_step=999_999_999, x=X,
                     deadline_misses=0)
@@ -224,8 +249,11 @@ def main() -> None:
     finally:
         echo.wait(timeout=10)
         bus.close()
+        for b in burners:
+            b.kill()
+            b.wait()
     print(f"{a.n} round trips each, one at a time, {a.pause:g} s apart, two processes on "
-          "loopback:")
+          f"loopback ({a.sched}, {a.hogs} CPU hogs):")
     print(f"  raw Zenoh bytes (callback -> queue):             {percentiles(raw)}")
     print(f"  the services' path (Bus.publish, Inbox, pydantic): {percentiles(svc)}")
 

@@ -3,13 +3,21 @@ RK4 sub-steps then span 0.2 ms each), the learner kept busy (n1, n_inf so large 
 never catches up), for ``--seconds`` of wall time; deadline misses, the period's jitter and the
 state -> action latency, read from the recording.
 
+Beside the run a thread samples the CPU time the hypervisor steals (``/proc/stat``, every 20 ms),
+and every missed deadline is printed with the steal in the 60 ms around it: a miss inside a
+steal burst is the VM's, not the pipeline's (``benchmarks.wakeup`` shows the same bursts delay
+a bare sleeping loop by up to 21 ms).
+
     python -m benchmarks.period10 [--seconds 60]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
+import threading
+import time
 
 import numpy as np
 
@@ -17,6 +25,26 @@ from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
 from irl.tools.profiles import CLEAR, build_config
 from tests.conftest import free_port_block
+
+
+class StealSampler(threading.Thread):
+    """(wall time, steal ticks of all CPUs) every ``every`` seconds until stopped."""
+
+    def __init__(self, every: float = 0.02) -> None:
+        super().__init__(daemon=True)
+        self.every, self.samples, self.done = every, [], threading.Event()
+
+    def run(self) -> None:
+        while not self.done.wait(self.every):
+            with open("/proc/stat") as f:
+                self.samples.append((time.time(), int(f.readline().split()[8])))
+
+    def stolen_ms(self, t0: float, t1: float) -> float:
+        """Milliseconds stolen between the samples around [t0, t1]."""
+        a = np.array(self.samples)
+        i, j = np.searchsorted(a[:, 0], [t0, t1])
+        j = min(j, len(a) - 1)
+        return float(a[j, 1] - a[max(i - 1, 0), 1]) * 1e3 / os.sysconf("SC_CLK_TCK")
 
 
 def main() -> None:
@@ -33,7 +61,12 @@ def main() -> None:
         "stop.average": CLEAR, "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
         "zenoh.base_port": free_port_block(), "control_sched": a.sched,
         "deadline_spin_ms": a.spin})
-    res = launch(cfg, quiet=True)
+    steal = StealSampler()
+    steal.start()
+    try:
+        res = launch(cfg, quiet=True)
+    finally:
+        steal.done.set()
     st = [m for _t, m in iter_messages(res.recording, {"plant/state"})]
     t = np.array([s.wall_time for s in st])
     dev = np.abs(np.diff(t) * 1e3 - 10.0)
@@ -43,7 +76,17 @@ def main() -> None:
           f"max {dev.max():.3f} ms")
     print(f"state -> action latency: p50 {np.median(lat):.2f} p99 {np.percentile(lat, 99):.2f} "
           f"max {lat.max():.2f} ms")
-
+    print(f"CPU time stolen by the hypervisor: {steal.stolen_ms(t[0], t[-1]) / 1e3:.2f} s "
+          f"over the run (both vCPUs)")
+    # Each miss against the steal around it, and how often any 60 ms of the run has that much
+    # steal (a miss in a burst is telling only if bursts are rare)
+    around = np.array([steal.stolen_ms(s.wall_time - 0.03, s.wall_time + 0.03) for s in st])
+    missed = np.array([s.action_missed for s in st])
+    for s, ms in zip(np.array(st, dtype=object)[missed], around[missed], strict=True):
+        print(f"  missed at {s.wall_time - t[0]:7.2f} s: {ms:.0f} ms stolen in the 60 ms around it")
+    print(f"misses with >= 10 ms stolen around them: {int((around[missed] >= 10).sum())} of "
+          f"{int(missed.sum())}; states with >= 10 ms stolen around them: "
+          f"{(around >= 10).mean():.2%} of all")
 
 if __name__ == "__main__":
     main()
