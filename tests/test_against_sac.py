@@ -1,0 +1,33 @@
+"""The SAC harness's short version (issue 14): SB3's SAC and a profile through the same trials,
+so that the SB3 path cannot break unnoticed. No learning threshold is asked of either."""
+
+from __future__ import annotations
+
+import json
+
+from benchmarks.against_sac import main  # SB3 is in the test extra: no skip if it is missing
+
+
+def test_sac_and_a_profile_run_the_same_protocol_and_a_second_call_only_reads(
+        tmp_path, capsys) -> None:
+    argv = ["--seeds", "1", "--trials", "12", "--greedy", "3", "--jobs", "1",
+            "--out", str(tmp_path)]
+    main(argv)
+    table = capsys.readouterr().out
+    assert "| sac | 1 |" in table and "| cartpole-irawc | 1 |" in table
+    runs = {p.name: json.loads(p.read_text()) for p in tmp_path.glob("*-seed1.json")}
+    assert set(runs) == {"sac-seed1.json", "cartpole-irawc-seed1.json"}
+    for d in runs.values():
+        assert d["finished"] and len(d["trials"]) == 12 and len(d["greedy"]) == 3
+        for steps, total, at_bound, *_x0 in d["trials"] + d["greedy"]:
+            assert steps >= 1 and isinstance(at_bound, bool)
+            # a step's reward is in [-1, 1] but for the penalty of ending at the bound
+            assert at_bound or abs(total) <= steps
+    # The greedy trials of both learners start from the same initial states.
+    sac, ours = runs["sac-seed1.json"]["greedy"], runs["cartpole-irawc-seed1.json"]["greedy"]
+    assert [g[3] for g in sac] == [g[3] for g in ours]
+    assert len({tuple(g[3]) for g in sac}) == 3
+    mtimes = {p: p.stat().st_mtime_ns for p in tmp_path.glob("*-seed1.json")}
+    main(argv)
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("*-seed1.json")} == mtimes
+    assert capsys.readouterr().out.splitlines()[2:] == table.splitlines()[2:]
