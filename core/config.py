@@ -6,14 +6,17 @@ and section 7.2.2 for the Cart-Pole Swing-Up.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import (
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
     PositiveFloat,
     PrivateAttr,
+    Tag,
     TypeAdapter,
     ValidationError,
     field_validator,
@@ -21,6 +24,8 @@ from pydantic import (
 )
 
 from irl.core.plants.cartpole import CartPoleParams
+from irl.core.plants.gym_plant import PREFIX as GYM_PREFIX
+from irl.core.plants.gym_plant import GymParams
 from irl.core.plants.mimo import MIMOParams
 from irl.core.plants.weightlifting import WeightliftingParams
 from irl.messages.topics import Process
@@ -62,8 +67,41 @@ class MIMOPlant(_PlantBase):
     params: MIMOParams = MIMOParams()
 
 
+class GymPlantConfig(_PlantBase):
+    """A gymnasium environment with a Box action space, ``name = "gym:<env id>"`` (issue 16);
+    ``params``: core/plants/gym_plant.GymParams. The control period and the input
+    normalisation are resolved here, when the config is validated (the env is made, maybe
+    probed), so that they are recorded with the config and every process reads the same."""
+
+    name: str = Field(pattern=r"^gym:\S+$")
+    params: GymParams = GymParams()
+
+    @model_validator(mode="after")
+    def _resolve(self) -> GymPlantConfig:
+        from irl.core.plants.gym_plant import resolve
+
+        p = self.params
+        if p.env_id and p.env_id != self.name.removeprefix(GYM_PREFIX):
+            raise ValueError(f"params.env_id {p.env_id!r} is not the plant's {self.name!r}")
+        p = dataclasses.replace(p, env_id=self.name.removeprefix(GYM_PREFIX))
+        if p.dt is None or p.obs_center is None or p.obs_scale is None:
+            p = resolve(p)
+        object.__setattr__(self, "params", p)  # frozen: set once, here
+        return self
+
+
+def _plant_tag(v: Any) -> str | None:
+    """The plant union's tag: the plant's name, every ``gym:<env id>`` under one."""
+    name = v.get("name") if isinstance(v, dict) else getattr(v, "name", None)
+    return "gym" if isinstance(name, str) and name.startswith(GYM_PREFIX) else name
+
+
 # Which plant, and its parameters typed by that plant's own params dataclass.
-PlantConfig = Annotated[CartPolePlant | WeightliftingPlant | MIMOPlant, Field(discriminator="name")]
+PlantConfig = Annotated[
+    Annotated[CartPolePlant, Tag("cartpole")] | Annotated[WeightliftingPlant, Tag("weightlifting")]
+    | Annotated[MIMOPlant, Tag("mimo")] | Annotated[GymPlantConfig, Tag("gym")],
+    Discriminator(_plant_tag),
+]
 
 
 _DIST_PARAMS: dict[str, tuple[str, ...]] = {
@@ -514,9 +552,9 @@ class RunConfig(_Strict):
         """The labelled family (6.4) needs a plant that reports labels and phi = N(theta,
         sigma^2 I): checked here, before any process starts."""
         if self.algorithm.labelled:
-            from irl.core.plants import PLANTS
+            from irl.core.plants import plant_class
 
-            if not PLANTS[self.plant.name][0].has_labels:
+            if not plant_class(self.plant.name)[0].has_labels:
                 raise ValueError(f"algorithm {self.algorithm.name!r} needs a plant that reports "
                                  f"labels (6.4), e.g. weightlifting; {self.plant.name!r} does not")
             d = self.distribution

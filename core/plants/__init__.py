@@ -7,6 +7,8 @@ from typing import Any
 
 from irl.core.plants.base import Plant, StepResult
 from irl.core.plants.cartpole import CartPoleParams, CartPoleSwingUp
+from irl.core.plants.gym_plant import PREFIX as GYM_PREFIX
+from irl.core.plants.gym_plant import GymParams, GymPlant
 from irl.core.plants.mimo import MIMOParams, NarendraMIMO
 from irl.core.plants.weightlifting import Weightlifting, WeightliftingParams
 
@@ -18,12 +20,21 @@ PLANTS: dict[str, tuple[type[Plant], type]] = {
 }
 
 
+def plant_class(name: str) -> tuple[type[Plant], type]:
+    """(plant class, params dataclass) of plant ``name``: one of ``PLANTS`` or ``gym:<env id>``."""
+    if name.startswith(GYM_PREFIX):
+        return GymPlant, GymParams
+    if name not in PLANTS:
+        raise ValueError(f"unknown plant {name!r}; known: {sorted(PLANTS)} or 'gym:<env id>'")
+    return PLANTS[name]
+
+
 def plant_params(name: str, params: dict[str, Any] | None = None):
     """The params dataclass of plant ``name`` with ``params`` set; a ValueError names the
     unknown or invalid field (so a profile's typo fails before any process starts)."""
-    if name not in PLANTS:
-        raise ValueError(f"unknown plant {name!r}; known: {sorted(PLANTS)}")
-    cls = PLANTS[name][1]
+    cls = plant_class(name)[1]
+    if cls is GymParams:
+        params = {"env_id": name.removeprefix(GYM_PREFIX), **(params or {})}
     params = dict(params or {})
     known = {f.name for f in dataclasses.fields(cls)}
     if stray := sorted(set(params) - known):
@@ -43,7 +54,7 @@ def plant_params(name: str, params: dict[str, Any] | None = None):
 def build_plant(cfg: Any) -> Plant:
     """The plant of run config ``cfg`` (an ``irl.core.config.RunConfig``; not imported here,
     the config imports the plants) from its typed, validated params: no second validation."""
-    plant = PLANTS[cfg.plant.name][0](cfg.plant.params)
+    plant = plant_class(cfg.plant.name)[0](cfg.plant.params)
     plant.reset()
     return plant
 
@@ -51,7 +62,7 @@ def build_plant(cfg: Any) -> Plant:
 def make_plant(name: str, seed: int | None = None, **params) -> Plant:
     """Build a plant by its profile name; ``params`` go to its parameters dataclass."""
     p = plant_params(name, params)
-    plant = PLANTS[name][0](p)
+    plant = plant_class(name)[0](p)
     plant.reset(seed=seed)
     return plant
 
@@ -60,6 +71,8 @@ __all__ = [
     "PLANTS",
     "CartPoleParams",
     "CartPoleSwingUp",
+    "GymParams",
+    "GymPlant",
     "MIMOParams",
     "NarendraMIMO",
     "Plant",
@@ -68,5 +81,6 @@ __all__ = [
     "WeightliftingParams",
     "build_plant",
     "make_plant",
+    "plant_class",
     "plant_params",
 ]

@@ -1,0 +1,117 @@
+"""gymnasium environments as plants (issue 16): ``plant.name = "gym:<env id>"``."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+from irl.core.config import ConfigError
+from irl.core.plants import GymPlant, make_plant
+from irl.core.runner import run_lockstep
+from irl.services.launcher import launch
+from irl.services.recordings import iter_messages
+from irl.tools.profiles import build_config
+from tests.conftest import launch_config
+
+
+class NaNAfter(gymnasium.Env):
+    """A 1-D toy whose observation space is unbounded (so the probe runs) and whose state turns
+    NaN from step ``nan_at`` of an episode on (the default: in the probe already)."""
+
+    def __init__(self, nan_at: int = 1) -> None:
+        self.action_space = spaces.Box(-2.0, 2.0, (1,), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (2,), np.float64)
+        self.metadata = {"render_fps": 20}
+        self.nan_at, self.t = nan_at, 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self.np_random.normal(size=2), {}
+
+    def step(self, action):
+        self.t += 1
+        x = np.array([float(action[0]), 3.0 * self.t])
+        if self.t >= self.nan_at:
+            x[0] = np.nan
+        return x, -abs(float(action[0])), False, self.t >= 50, {}
+
+
+gymnasium.register("irl-test/NaNAfter-v0", entry_point=NaNAfter)
+
+
+def test_the_pendulum_plant_maps_normalised_actions_and_features_from_its_bounds() -> None:
+    plant = make_plant("gym:Pendulum-v1", seed=3)
+    assert isinstance(plant, GymPlant) and plant.dt == 0.05
+    assert (plant.state_dim, plant.action_dim, plant.feature_dim) == (3, 1, 3)
+    assert plant.p.normalisation == "bounds" and plant.p.obs_scale == (1.0, 1.0, 8.0)
+    res = plant.step(np.array([3.0]))  # beyond the normalised range: clipped to 1
+    assert res.info["applied"].tolist() == [1.0]
+    assert plant.env.unwrapped.last_u == pytest.approx(2.0)  # the env's max torque
+    plant.step(np.array([-0.5]))
+    assert plant.env.unwrapped.last_u == pytest.approx(-1.0)
+    assert np.all(np.abs(plant.features(res.obs)) <= 1.0)
+    # A seed fixes the trial: two plants seeded alike start alike, and go on alike.
+    a, b = make_plant("gym:Pendulum-v1", seed=11), make_plant("gym:Pendulum-v1", seed=11)
+    for _ in range(3):
+        xa, _ = a.reset()
+        xb, _ = b.reset()
+        assert np.array_equal(xa, xb)
+
+
+def test_an_unbounded_observation_is_normalised_from_a_probe_recorded_in_the_config() -> None:
+    cfg = build_config("gym-pendulum-irawc", {"plant.name": "gym:irl-test/NaNAfter-v0",
+                                              "plant.params.kwargs": {"nan_at": 10**9}})
+    p = cfg.plant.params
+    assert p.normalisation == "probe" and p.dt == pytest.approx(0.05)
+    assert p.obs_center[1] > 10 and p.obs_scale[1] > 10  # the second coordinate grows 3 a step
+    again = type(cfg).model_validate_json(cfg.model_dump_json())
+    assert again == cfg and again.plant.params.obs_scale == p.obs_scale  # read, not re-probed
+
+
+@pytest.mark.parametrize(("name", "params", "said"), [
+    ("gym:NoSuchEnv-v0", {}, "doesn't exist"),
+    ("gym:CartPole-v1", {}, "action space is Discrete"),
+    ("gym:irl-test/NaNAfter-v0", {}, "non-finite observation in the random-policy probe"),
+    ("gym:Pendulum-v1", {"dt": -1.0}, "dt must be > 0"),
+    ("gym:Pendulum-v1", {"kwargs": {"no_such_arg": 1}}, "no_such_arg"),
+])
+def test_a_plant_that_cannot_be_is_one_line_before_any_process_starts(name, params, said):
+    with pytest.raises(ConfigError) as e:
+        build_config("gym-pendulum-irawc", {"plant.name": name, "plant.params": params})
+    assert said in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_non_finite_observation_at_run_time_ends_its_trial_and_is_counted() -> None:
+    plant = make_plant("gym:irl-test/NaNAfter-v0", seed=1, kwargs={"nan_at": 4},
+                       obs_center=(0.0, 0.0), obs_scale=(1.0, 1.0))
+    steps = [plant.step(np.array([0.1])) for _ in range(4)]
+    assert [s.truncated for s in steps] == [False, False, False, True]
+    assert plant.rejected == 1 and np.all(np.isfinite(steps[-1].obs))
+    assert steps[-1].obs.tolist() == steps[-2].obs.tolist()  # the last finite state
+
+
+def test_a_gym_plant_runs_through_the_four_processes_as_in_process(tmp_path) -> None:
+    cfg = launch_config(tmp_path, "gym1", profile="gym-pendulum-irawc",
+                        **{"stop.trials": 2, "seed": 4})
+    res = launch(cfg, quiet=True)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    seqs: dict[str, list[int]] = defaultdict(list)
+    states, actions, trs = [], [], []
+    for topic, m in iter_messages(res.recording):
+        seqs[topic].append(m.seq)
+        {"plant/state": states, "explorer/action": actions,
+         "explorer/transition": trs}.get(topic, []).append(m)
+    for topic, s in seqs.items():
+        if topic != "learner/weights":
+            assert sorted(s) == list(range(len(s))), topic
+    assert len(trs) == 400 and len({t.trial for t in trs}) == 2  # two 200-step episodes
+    assert sorted(a.step for a in actions) == sorted({a.step for a in actions})  # one each
+    assert {a.step for a in actions} <= {s.step for s in states}
+    inproc = run_lockstep(cfg, keep_transitions=True).transitions
+    assert [(tuple(t.x), tuple(t.u), t.r) for t in trs] == \
+        [(tuple(t.x), tuple(t.u), t.r) for t in inproc]
