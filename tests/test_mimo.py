@@ -261,6 +261,10 @@ def test_features_halve_the_state_and_bad_actions_raise():
     assert np.array_equal(p.features(x), x / 2)
     with pytest.raises(ValueError):
         p.step(np.zeros(3))
+    # Another input normalisation, a reading scanned in docs/results.md
+    assert np.array_equal(make_plant("mimo", feature_scale=4.0).features(x), x / 4)
+    with pytest.raises(ValueError, match="feature_scale"):
+        make_plant("mimo", feature_scale=0.0)
 
 
 def test_batched_dynamics_equal_the_step_by_step_equations():

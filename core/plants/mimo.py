@@ -92,10 +92,13 @@ class MIMOParams:
     random_phase: bool = False  # draw k_{0,j} ~ U(0, REFERENCE_PERIODS_j) at every reset instead
     dt: float = 0.1  # control period, s of plant time (spec-deviations 10: ours)
     trial_steps: int = TRIAL_STEPS
+    feature_scale: float = 2.0  # the approximators' inputs x / feature_scale (7.4.1: x / 2)
 
     def __post_init__(self) -> None:
         if not self.dt > 0 or self.trial_steps < 1:
             raise ValueError(f"need dt > 0 and trial_steps >= 1, got {self.dt}, {self.trial_steps}")
+        if not self.feature_scale > 0:
+            raise ValueError(f"need feature_scale > 0, got {self.feature_scale}")
 
     @property
     def alphas(self) -> np.ndarray:
@@ -241,5 +244,5 @@ class NarendraMIMO(Plant):
         return np.zeros(self.action_dim)
 
     def features(self, states: np.ndarray) -> np.ndarray:
-        """x_t / 2 (7.4.1)."""
-        return np.asarray(states, dtype=float) / 2.0
+        """x_t / 2 (7.4.1), or another ``feature_scale`` (a reading scanned in docs/results.md)."""
+        return np.asarray(states, dtype=float) / self.p.feature_scale
