@@ -95,6 +95,25 @@ def test_a_non_finite_observation_at_run_time_ends_its_trial_and_is_counted() ->
     assert steps[-1].obs.tolist() == steps[-2].obs.tolist()  # the last finite state
 
 
+@pytest.mark.parametrize(("env", "how"), [
+    ("Pendulum-v1", "bounds"), ("MountainCarContinuous-v0", "bounds"),
+    ("InvertedPendulum-v5", "probe"), ("InvertedDoublePendulum-v5", "probe"),  # MuJoCo
+])
+def test_the_covered_envs_learn_in_process_as_plants(env, how) -> None:
+    cfg = build_config("gym-pendulum-irawc", {"plant.name": f"gym:{env}", "stop.trials": 3,
+                                              "algorithm.n_inf": 20})
+    assert cfg.plant.params.normalisation == how and cfg.plant.params.dt > 0
+    res = run_lockstep(cfg, keep_transitions=True)
+    assert len(res.trials) == 3 and res.steps == len(res.transitions) > 3
+    plant = GymPlant(cfg.plant.params)
+    feats = plant.features(np.array([t.x for t in res.transitions]))
+    assert np.all(np.isfinite(feats))
+    assert np.mean(np.abs(feats) <= 3.0) > 0.9  # inputs of order one (7.1)
+    assert sorted({t.trial for t in res.transitions}) == [0, 1, 2]  # one trial an episode
+    assert [r.steps for r in res.trials] == [
+        sum(t.trial == k for t in res.transitions) for k in range(3)]
+
+
 def test_a_gym_plant_runs_through_the_four_processes_as_in_process(tmp_path) -> None:
     cfg = launch_config(tmp_path, "gym1", profile="gym-pendulum-irawc",
                         **{"stop.trials": 2, "seed": 4})
