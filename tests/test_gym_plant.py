@@ -134,3 +134,17 @@ def test_a_gym_plant_runs_through_the_four_processes_as_in_process(tmp_path) -> 
     inproc = run_lockstep(cfg, keep_transitions=True).transitions
     assert [(tuple(t.x), tuple(t.u), t.r) for t in trs] == \
         [(tuple(t.x), tuple(t.u), t.r) for t in inproc]
+
+
+def test_irl_results_reads_a_gym_run_in_its_own_control_period(tmp_path) -> None:
+    from irl.tools.results import load_run, report, run_row
+    from irl.tools.train import train
+
+    cfg = build_config("gym-pendulum-irawc", {"stop.trials": 10, "algorithm.n_inf": 20})
+    path = train(cfg, tmp_path, quiet=True)
+    row = run_row(load_run(path), threshold=-100.0)  # reached at the first 10 trials
+    assert row["to_threshold"] == 10
+    assert row["plant_hours_to_threshold"] == pytest.approx(10 * 200 * 0.05 / 3600)
+    assert "| irawc | 1 | 10 [10] |" in report([str(tmp_path)], None, threshold=-100.0)
+    with pytest.raises(ConfigError, match="give --threshold"):
+        report([str(tmp_path)], None)

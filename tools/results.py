@@ -39,7 +39,7 @@ def load_run(path: Path) -> dict:
         _ = cfg["algorithm"]["name"], cfg["seed"]
     except (KeyError, TypeError, IndexError) as e:
         raise not_of_kind(path, RUN_JSON, e) from None
-    if plant not in FIGURES:
+    if plant not in FIGURES and not plant.startswith("gym:"):
         raise ConfigError(f"{path}: unknown plant {plant!r}")
     if not rows:
         raise ConfigError(f"{path}: a run without trials")
@@ -63,13 +63,14 @@ def run_files(paths: list[str]) -> list[Path]:
 def run_row(run: dict, threshold: float, late=(200, 300)) -> dict:
     r, s, term = np.array(run["total_reward"]), np.array(run["steps"]), np.array(run["terminal"])
     hit = trials_to_threshold(r, s, threshold)
+    dt = run["config"]["plant"].get("params", {}).get("dt") or 0.1  # the thesis's plants: 0.1
     lo, hi = late
     out = {
         "algorithm": run["config"]["algorithm"]["name"],
         "seed": run["config"]["seed"],
         "trials": len(r),
         "to_threshold": hit,
-        "plant_hours_to_threshold": float(s[:hit].sum() * 0.1 / 3600) if hit else None,
+        "plant_hours_to_threshold": float(s[:hit].sum() * dt / 3600) if hit else None,
         "wall_s": run["wall_s"][-1] if run.get("wall_s") else None,
     }
     if len(r) >= hi:
@@ -116,7 +117,7 @@ def censored_median(rs: list[dict]) -> str:
 def summary_table(rows: list[dict], plant: str = "cartpole",
                   threshold: float | None = None) -> list[str]:
     """Per algorithm: median and range over seeds of trials-to-threshold, beside the thesis."""
-    spec = FIGURES[plant]
+    spec = FIGURES.get(plant, {"thesis": {}, "threshold": None})
     threshold = spec["threshold"] if threshold is None else threshold
     by: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
@@ -165,7 +166,7 @@ def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float,
                         color=line.get_color())
     ax.axhline(threshold, ls="--", color="k", lw=1, label=f"threshold {threshold}")
     ax.set(xlabel="trial", ylabel=f"average reinforcement (step-weighted, {window} trials)",
-           ylim=ylim(plant), title=f"{FIGURES[plant]['title']}, lockstep")
+           ylim=ylim(plant), title=f"{FIGURES.get(plant, {}).get('title', plant)}, lockstep")
     if max(len(r["steps"]) for rs in groups.values() for r in rs) > 1000:
         ax.set_xscale("log")
     return save_figure(fig, ax, out)
@@ -179,6 +180,8 @@ def report(paths: list[str], out: str | None, threshold: float | None = None,
     runs = [load_run(p) for p in run_files(paths)]
     plant = plant_of(runs)
     threshold = thesis_threshold(plant) if threshold is None else threshold
+    if threshold is None:
+        raise ConfigError(f"plant {plant!r} has no threshold in the thesis: give --threshold")
     if first is not None:
         for run in runs:
             for k in ("steps", "total_reward", "terminal", "wall_s", "x0"):
