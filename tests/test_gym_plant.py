@@ -148,3 +148,17 @@ def test_irl_results_reads_a_gym_run_in_its_own_control_period(tmp_path) -> None
     assert "| irawc | 1 | 10 [10] |" in report([str(tmp_path)], None, threshold=-100.0)
     with pytest.raises(ConfigError, match="give --threshold"):
         report([str(tmp_path)], None)
+
+
+def test_a_gym_plant_runs_in_realtime_at_its_own_period(tmp_path) -> None:
+    cfg = launch_config(tmp_path, "gymrt", profile="gym-pendulum-irawc",
+                        **{"clock": "realtime", "stop.trials": 2,
+                           "plant.params.kwargs": {"max_episode_steps": 30}})
+    res = launch(cfg, quiet=True)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    states = [m for _t, m in iter_messages(res.recording, {"plant/state"})]
+    assert len({s.trial for s in states}) == 2 and max(s.trial_step for s in states) == 30
+    t = np.array([s.wall_time for s in states if s.trial_step > 0])
+    assert np.median(np.diff(t)) == pytest.approx(0.05, abs=0.005)  # the env's dt, not 0.1
+    # loose: a busy 2-core machine may miss a few; most states are answered in time
+    assert states[-1].deadline_misses <= 6
