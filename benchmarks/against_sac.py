@@ -15,6 +15,15 @@ seeds of trials and of plant minutes to a 10-trial step-weighted average of 0.75
 the step-weighted average and the share of trials ending at the bound over trials 201-300, and
 the same two for the greedy trials.
 
+    python -m benchmarks.against_sac --plant gym:Pendulum-v1 --profiles gym-pendulum-irawc
+                                     [--trials 100] [--late 80 100] [--threshold -1.0]
+
+Any gymnasium env the same way (issue 16): SAC on the env itself (its raw observations, SB3's
+defaults throughout, gamma 0.99 included: what a user of SB3 gets), the project's profiles with
+``plant.name`` set to it (``core/plants/gym_plant.py``: normalised actions and inputs). No
+threshold is the thesis's there, so the "trials to" columns need ``--threshold``; ``--late``
+names the trials whose average and terminated share are reported (default: the last fifth).
+
 Each run leaves ``<out>/<learner>-seed<k>.json`` (its trials, then its greedy trials); a run whose
 file says ``finished`` is read, not rerun, so a second invocation only prints the table. SB3 is
 the optional extra ``peers`` (``pip install -e .[peers]``).
@@ -51,11 +60,29 @@ def cartpole_features_env():
     return gymnasium.wrappers.TransformObservation(env, plant.features, box)
 
 
+def sac_env(plant: str):
+    """The env SAC learns on: the cart-pole's features, or a ``gym:`` plant's env as it is."""
+    if plant == "cartpole":
+        return cartpole_features_env()
+    import gymnasium
+
+    return gymnasium.make(plant.removeprefix("gym:"))
+
+
+def initial_state(env) -> list[float]:
+    """The trial's initial state, the same whatever the learner observes of it."""
+    inner = env.unwrapped
+    if hasattr(inner, "plant"):
+        return inner.plant.state.tolist()
+    return np.asarray(inner.state if hasattr(inner, "state") else inner._get_obs(),
+                      dtype=float).ravel().tolist()
+
+
 def _trial_row(steps: int, total: float, terminated: bool) -> list:
     return [steps, total, bool(terminated)]
 
 
-def run_sac(seed: int, trials: int, greedy: int) -> dict:
+def run_sac(plant: str, seed: int, trials: int, greedy: int) -> dict:
     """SAC learning for ``trials`` trials, then ``greedy`` trials of its mean action."""
     import torch
     from stable_baselines3 import SAC
@@ -79,8 +106,9 @@ def run_sac(seed: int, trials: int, greedy: int) -> dict:
                 self.steps, self.total = 0, 0.0
             return len(rows) < trials
 
-    env = cartpole_features_env()
-    model = SAC("MlpPolicy", env, gamma=SAC_GAMMA, seed=seed, verbose=0, device="cpu")
+    env = sac_env(plant)
+    settings = {"gamma": SAC_GAMMA} if plant == "cartpole" else {}
+    model = SAC("MlpPolicy", env, seed=seed, verbose=0, device="cpu", **settings)
     t0 = time.monotonic()
     model.learn(total_timesteps=10**9, callback=Trials())
     wall = time.monotonic() - t0
@@ -88,33 +116,42 @@ def run_sac(seed: int, trials: int, greedy: int) -> dict:
     def act(obs: np.ndarray) -> np.ndarray:
         return model.predict(obs, deterministic=True)[0]
 
-    ev = cartpole_features_env()
-    return {"learner": "sac", "seed": seed, "trials": rows, "wall_s": wall,
-            "greedy": greedy_trials(ev, act, seed, greedy),
-            "settings": {"gamma": SAC_GAMMA, "sb3_defaults": True}}
+    return {"learner": "sac", "plant": plant, "seed": seed, "trials": rows, "wall_s": wall,
+            "greedy": greedy_trials(sac_env(plant), act, seed, greedy),
+            "settings": {**settings, "sb3_defaults": True}}
 
 
-def run_profile(profile: str, seed: int, trials: int, greedy: int, out: Path) -> dict:
+def run_profile(plant: str, profile: str, seed: int, trials: int, greedy: int,
+                out: Path) -> dict:
     """One of the project's profiles as ``irl train`` runs it, then its greedy trials."""
+    from irl.core.plants import build_plant
     from irl.core.policy import make_policy
     from irl.tools.profiles import CLEAR, build_config
     from irl.tools.results import load_run
     from irl.tools.train import train
 
-    cfg = build_config(profile, {"seed": seed, "stop.trials": trials, "stop.average": CLEAR,
-                                 "stop.after_average": 0})
+    over = {"seed": seed, "stop.trials": trials, "stop.average": CLEAR, "stop.after_average": 0}
+    if plant != "cartpole":
+        over["plant.name"] = plant
+    cfg = build_config(profile, over)
     path = train(cfg, out / "runs", quiet=True)
     run = load_run(path)
     w = json.loads(path.with_suffix(".weights.json").read_text())
-    env = cartpole_features_env()
-    plant = env.unwrapped.plant
-    policy = make_policy(cfg, plant)
+    ours = build_plant(cfg)
+    policy = make_policy(cfg, ours)
     policy.actor.set_flat(np.asarray(w["actor"], dtype=float))
-    raw = env.unwrapped  # our policy acts on the raw state (it computes its features itself)
-    return {"learner": profile, "seed": seed, "wall_s": run["wall_s"][-1],
+    if plant == "cartpole":  # our policy acts on the raw state (it computes its features)
+        env, act = cartpole_features_env().unwrapped, policy.theta
+    else:  # on the gym env itself: theta is a normalised action, mapped onto its Box
+        env = sac_env(plant)
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            u = np.clip(policy.theta(np.asarray(obs, dtype=float)), -1.0, 1.0)
+            return (ours._center + ours._half * u).astype(env.action_space.dtype)
+    return {"learner": profile, "plant": plant, "seed": seed, "wall_s": run["wall_s"][-1],
             "trials": [_trial_row(*t) for t in zip(run["steps"], run["total_reward"],
                                                     run["terminal"], strict=True)],
-            "greedy": greedy_trials(raw, policy.theta, seed, greedy),
+            "greedy": greedy_trials(env, act, seed, greedy),
             "settings": {"profile": profile}}
 
 
@@ -124,7 +161,7 @@ def greedy_trials(env, act, seed: int, n: int) -> list[list]:
     rows = []
     obs, _ = env.reset(seed=GREEDY_SEED + seed)
     for _ in range(n):
-        steps, total, x0 = 0, 0.0, env.unwrapped.plant.state.tolist()
+        steps, total, x0 = 0, 0.0, initial_state(env)
         while True:
             obs, r, terminated, truncated, _ = env.step(act(obs))
             steps, total = steps + 1, total + float(r)
@@ -135,15 +172,16 @@ def greedy_trials(env, act, seed: int, n: int) -> list[list]:
     return rows
 
 
-def run_one(task: tuple, trials: int, greedy: int, out: Path) -> dict:
+def run_one(task: tuple, plant: str, trials: int, greedy: int, out: Path) -> dict:
     """A (learner, seed) task, or its finished file read back."""
     learner, seed = task
     path = out / f"{learner}-seed{seed}.json"
     if path.exists() and (d := json.loads(path.read_text())).get("finished") \
-            and len(d["trials"]) >= trials and len(d["greedy"]) >= greedy:
+            and d.get("plant", "cartpole") == plant \
+            and len(d["trials"]) == trials and len(d["greedy"]) == greedy:
         return d
-    d = run_sac(seed, trials, greedy) if learner == "sac" else \
-        run_profile(learner, seed, trials, greedy, out)
+    d = run_sac(plant, seed, trials, greedy) if learner == "sac" else \
+        run_profile(plant, learner, seed, trials, greedy, out)
     d["finished"] = True
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(d))
@@ -151,11 +189,11 @@ def run_one(task: tuple, trials: int, greedy: int, out: Path) -> dict:
     return d
 
 
-def row_of(d: dict, dt: float = 0.1) -> dict:
+def row_of(d: dict, threshold: float | None, late: tuple[int, int], dt: float) -> dict:
     """One run's figures: trials and plant minutes to the threshold, late and greedy ones."""
     s, r, term = (np.array(c) for c in zip(*d["trials"], strict=True))
-    hit = trials_to_threshold(r, s, THRESHOLD)
-    lo, hi = LATE
+    hit = None if threshold is None else trials_to_threshold(r, s, threshold)
+    lo, hi = late
     gs, gr, gterm = (np.array(c) for c in list(zip(*d["greedy"], strict=True))[:3]) \
         if d["greedy"] else (np.ones(1), np.zeros(1), np.zeros(1))
     return {"to": hit, "minutes": float(s[:hit].sum() * dt / 60) if hit else None,
@@ -173,12 +211,14 @@ def _med(xs: list, fmt: str) -> str:
             + (f", {miss} not" if miss else ""))
 
 
-def table(runs: list[dict]) -> list[str]:
+def table(runs: list[dict], threshold: float | None = THRESHOLD,
+          late: tuple[int, int] = LATE, dt: float = 0.1) -> list[str]:
     by: dict[str, list[dict]] = {}
     for d in runs:
-        by.setdefault(d["learner"], []).append(row_of(d))
-    out = ["| learner | seeds | trials to 0.75 | plant minutes to 0.75 | avg. 201-300 | "
-           "at the bound 201-300 | greedy avg. | greedy at the bound |",
+        by.setdefault(d["learner"], []).append(row_of(d, threshold, late, dt))
+    t, span = "-" if threshold is None else f"{threshold:g}", f"{late[0] + 1}-{late[1]}"
+    out = [f"| learner | seeds | trials to {t} | plant minutes to {t} | avg. {span} | "
+           f"terminated {span} | greedy avg. | greedy terminated |",
            "|---|---|---|---|---|---|---|---|"]
     for name, rs in by.items():
         def col(k: str, fmt: str, rs: list[dict] = rs) -> str:
@@ -191,27 +231,46 @@ def table(runs: list[dict]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--plant", default="cartpole", help="cartpole or gym:<env id>")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     ap.add_argument("--trials", type=int, default=300, help="learning trials per run")
     ap.add_argument("--greedy", type=int, default=100, help="greedy trials after learning")
-    ap.add_argument("--profiles", nargs="+", default=["cartpole-irawc"])
+    ap.add_argument("--profiles", nargs="+", default=None,
+                    help="(cartpole-irawc; for a gym plant gym-pendulum-irawc)")
+    ap.add_argument("--threshold", type=float, default=None,
+                    help="the average to reach (the cart-pole's 0.75 by default)")
+    ap.add_argument("--late", type=int, nargs=2, default=None, metavar=("FROM", "TO"),
+                    help="the trials after learning, 0-based, end exclusive (200 300; for a "
+                    "gym plant the last fifth)")
     ap.add_argument("--no-sac", action="store_true", help="only the project's profiles")
-    ap.add_argument("--out", type=Path, default=Path("docs/results/against-sac"))
+    ap.add_argument("--out", type=Path, default=None,
+                    help="(docs/results/against-sac, or .../against-sac-<env id>)")
     ap.add_argument("--jobs", type=int, default=2, help="runs at a time (one core each)")
     a = ap.parse_args(argv)
-    a.out.mkdir(parents=True, exist_ok=True)
-    learners = ([] if a.no_sac else ["sac"]) + a.profiles
+    cartpole = a.plant == "cartpole"
+    if not cartpole and not a.plant.startswith("gym:"):
+        ap.error(f"--plant {a.plant!r}: cartpole or gym:<env id>")
+    profiles = a.profiles or (["cartpole-irawc"] if cartpole else ["gym-pendulum-irawc"])
+    threshold = a.threshold if a.threshold is not None or not cartpole else THRESHOLD
+    late = tuple(a.late) if a.late else (LATE if cartpole else (a.trials * 4 // 5, a.trials))
+    out = a.out or Path("docs/results") / ("against-sac" if cartpole else
+                                           "against-sac-" + a.plant[4:].replace("/", "-"))
+    out.mkdir(parents=True, exist_ok=True)
+    from irl.tools.profiles import build_config
+
+    over = {} if cartpole else {"plant.name": a.plant}
+    dt = build_config(profiles[0], over).plant.dt  # also: a bad env id fails here, in one line
+    learners = ([] if a.no_sac else ["sac"]) + profiles
     tasks = [(name, seed) for name in learners for seed in a.seeds]
-    args = ([a.trials] * len(tasks), [a.greedy] * len(tasks), [a.out] * len(tasks))
+    more = [[x] * len(tasks) for x in (a.plant, a.trials, a.greedy, out)]
     if a.jobs <= 1:
-        runs = [run_one(t, a.trials, a.greedy, a.out) for t in tasks]
+        runs = [run_one(t, a.plant, a.trials, a.greedy, out) for t in tasks]
     else:
         with ProcessPoolExecutor(a.jobs, mp_context=mp.get_context("spawn")) as ex:
-            runs = list(ex.map(run_one, tasks, *args))
-    print(f"{len(tasks)} runs, {a.trials} learning and {a.greedy} greedy trials each, "
-          f"into {a.out}/")
-    print("\n".join(table(runs)))
-
+            runs = list(ex.map(run_one, tasks, *more))
+    print(f"{a.plant}: {len(tasks)} runs, {a.trials} learning and {a.greedy} greedy trials "
+          f"each, into {out}/")
+    print("\n".join(table(runs, threshold, late, dt)))
 
 if __name__ == "__main__":
     main()

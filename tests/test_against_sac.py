@@ -31,3 +31,15 @@ def test_sac_and_a_profile_run_the_same_protocol_and_a_second_call_only_reads(
     main(argv)
     assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("*-seed1.json")} == mtimes
     assert capsys.readouterr().out.splitlines()[2:] == table.splitlines()[2:]
+
+
+def test_the_harness_runs_a_gym_plant_with_the_same_initial_states(tmp_path, capsys) -> None:
+    main(["--plant", "gym:Pendulum-v1", "--seeds", "2", "--trials", "3", "--greedy", "2",
+          "--jobs", "1", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert "| sac | 1 |" in out and "| gym-pendulum-irawc | 1 |" in out
+    assert "avg. 3-3" in out  # the last fifth of 3 trials
+    runs = [json.loads((tmp_path / f"{n}-seed2.json").read_text())
+            for n in ("sac", "gym-pendulum-irawc")]
+    assert all(len(d["trials"]) == 3 and d["plant"] == "gym:Pendulum-v1" for d in runs)
+    assert [g[3] for g in runs[0]["greedy"]] == [g[3] for g in runs[1]["greedy"]]
