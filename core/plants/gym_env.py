@@ -37,7 +37,7 @@ def nominal_action_bounds(plant: Plant) -> tuple[float, float]:
 class PlantEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     """gymnasium's API over a core Plant; ``plant`` is an instance or a ``make_plant`` name."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"]}
 
     def __init__(
         self,
@@ -47,8 +47,10 @@ class PlantEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         action_high: float | None = None,
         **plant_params: Any,
     ) -> None:
-        if render_mode is not None:
-            raise ValueError(f"render_mode {render_mode!r} is not supported (only None)")
+        if render_mode not in (None, "rgb_array"):
+            # "human": gymnasium.make wraps rgb_array in its HumanRendering (pygame, a display)
+            raise ValueError(f"render_mode {render_mode!r} is not supported (None or "
+                             "'rgb_array'; 'human' through gymnasium.make)")
         if isinstance(plant, str):
             plant = make_plant(plant, **plant_params)
         elif plant_params:
@@ -62,7 +64,8 @@ class PlantEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         # Plant states are unbounded in general (the MIMO's z1 has no bound in B.3).
         self.observation_space = spaces.Box(-np.inf, np.inf, (plant.state_dim,), np.float64)
         # The trial length in plant time and the control period, for real-time users.
-        self.metadata = {**self.metadata, "dt": plant.dt}
+        self.metadata = {**self.metadata, "dt": plant.dt, "render_fps": round(1 / plant.dt)}
+        self._obs = np.zeros(plant.state_dim)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -72,7 +75,8 @@ class PlantEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         obs, info = self.plant.reset(seed=seed)
         # One generator for env and plant: env.np_random is the one the trial is drawn from.
         self._np_random = self.plant.np_random
-        return np.asarray(obs, dtype=np.float64), dict(info)
+        self._obs = np.asarray(obs, dtype=np.float64)
+        return self._obs.copy(), dict(info)
 
     def step(
         self, action: np.ndarray
@@ -84,16 +88,23 @@ class PlantEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             lim = self.plant.action_limit
             raise ValueError(f"malformed action {u}: beyond +-{lim} or not finite")
         res = self.plant.step(u)
+        self._obs = np.asarray(res.obs, dtype=np.float64)
         return (
-            np.asarray(res.obs, dtype=np.float64),
+            self._obs.copy(),
             float(res.reward),
             bool(res.terminated),
             bool(res.truncated),
             dict(res.info),
         )
 
-    def render(self) -> None:
-        return None
+    def render(self) -> np.ndarray | None:
+        """With ``render_mode="rgb_array"`` the plant at its last observation
+        (``core/plants/draw.py``), as an (H, W, 3) uint8 array; else None."""
+        if self.render_mode != "rgb_array":
+            return None
+        from irl.core.plants.draw import frame
+
+        return frame(self.plant.name, self._obs, getattr(self.plant, "p", None))
 
 
 def env_id(plant_cls: type[Plant]) -> str:
