@@ -14,6 +14,13 @@ when the new process's liveliness token appears, with the downtime from the deat
 up is a ``ProcessEvent`` on ``launcher/process`` (so it is in the MCAP file), a line on stdout
 and in the run's log; so is each service's first start (token up; time from the launch; log
 only). A dead plant or recorder ends the run, as without supervision.
+
+External plant (``irl launch --external-plant``): every process but the plant is started; the
+plant is a program of its own on the bus (docs/plant-protocol.md), seen only through its
+liveliness token ``irl/<run>/alive/plant``. Its token's first appearance is its ``started``
+event, and its disappearance ends the run as our own plant's exit does. Nothing restarts it (it
+is not ours). Once the run's stop condition holds on its trial events, it has
+``EXTERNAL_STOP_GRACE_S`` to leave before the others are stopped anyway.
 """
 
 from __future__ import annotations
@@ -22,16 +29,20 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from irl.core.config import RunConfig
 from irl.core.metrics import step_weighted_curve
-from irl.messages import SERVICES, LearnerStats, ProcessEvent, TrialEvent
-from irl.services.bus import Bus, Liveness, check_zenoh_configs
+from irl.messages import PROCESSES, SERVICES, LearnerStats, ProcessEvent, TrialEvent, alive_key
+from irl.services.bus import Bus, Liveness, check_zenoh_configs, zenoh_config_source
 from irl.services.recorder import recording_path
 
 ORDER = SERVICES  # start order: recorder first, so that nothing goes unrecorded
+# An external plant told the run's stop condition leaves right after its last trial's end
+# event; one that goes on is not waited for longer than this before the others are stopped.
+EXTERNAL_STOP_GRACE_S = 10.0
 
 
 @dataclass
@@ -108,6 +119,7 @@ class Supervisor:
         self.events: list[ProcessEvent] = []
         self.t0 = time.monotonic()
         self.started: set[str] = set()
+        self.external: set[str] = set()  # processes not ours: their first token is reported
 
     def event(self, process: str, kind: str, **fields) -> None:
         ev = self.bus.publish("launcher/process", self.progress.plant_time, process=process,
@@ -126,7 +138,7 @@ class Supervisor:
     def check(self, procs: dict[str, subprocess.Popen]) -> None:
         """Called every loop: restart the dead, report the restarted once alive again."""
         self.live.poll()
-        for name in procs.keys() - self.started:
+        for name in (procs.keys() | self.external) - self.started:
             if name in self.live.alive:
                 self.started.add(name)
                 self.event(name, "started", downtime_s=self.live.up_at[name] - self.t0)
@@ -173,8 +185,61 @@ def _wait_quiet(progress: Progress, trials, stats, run_id: str, quiet_s=0.5, max
         _pump(progress, trials, stats, run_id, timeout=0.05)
 
 
-def launch(cfg: RunConfig, *, quiet: bool = False) -> LaunchResult:
-    check_zenoh_configs(cfg)  # a missing or bad Zenoh config file stops us before any process
+class ExternalPlant:
+    """The plant of ``--external-plant``, seen through its liveliness token alone (from the
+    supervisor's watcher): up once the token has appeared, done once it has gone, or once the
+    run's stop condition has held on its trial events for ``EXTERNAL_STOP_GRACE_S``."""
+
+    def __init__(self, cfg: RunConfig, live: Liveness, timeout: float | None,
+                 note: Callable[[str], None]) -> None:
+        self.cfg, self.live, self.timeout, self.note = cfg, live, timeout, note
+        self.key = alive_key(cfg.run_id, "plant")
+        self.since = time.monotonic()
+        self.up = False
+        self.left = False  # its token came and went: the plant ended the run
+        self.ends = 0  # trial ends the stop condition has been applied to
+        self.stop_at: float | None = None  # the stop condition held: the plant leaves by then
+
+    def waiting_line(self) -> str:
+        z, where = self.cfg.zenoh, ""
+        if zenoh_config_source(self.cfg, "plant") is None:  # the embedded mesh: its port
+            where = f", its Zenoh peer on tcp/{z.host}:{z.base_port + PROCESSES.index('plant')}"
+        limit = f", giving up after {self.timeout:g} s" if self.timeout is not None else ""
+        return f"waiting for an external plant on {self.key}{where} (Ctrl-C to stop{limit})"
+
+    def running(self, progress: Progress) -> bool:
+        self.live.poll()
+        now = time.monotonic()
+        if "plant" in self.live.up_at and not self.up:  # up_at: also a token already gone
+            self.up = True
+            self.note(f"external plant up after {now - self.since:.1f} s")
+        if self.up and "plant" not in self.live.alive:
+            self.left = True
+            self.note("external plant left (its liveliness token is gone): the run is over")
+            return False
+        if not self.up and self.timeout is not None and now - self.since > self.timeout:
+            raise RuntimeError(f"no external plant came up on {self.key} within "
+                               f"{self.timeout:g} s")
+        # The rule our own plant applies, to every trial's end once and in order (StopConfig
+        # remembers the trial at which the average was first reached).
+        while self.stop_at is None and self.ends < len(progress.rewards):
+            self.ends += 1
+            if self.cfg.stop.reached(progress.rewards[:self.ends], progress.steps[:self.ends]):
+                self.stop_at = now + EXTERNAL_STOP_GRACE_S
+        if self.stop_at is not None and now >= self.stop_at:
+            self.note(f"the run's stop condition holds and the external plant is still up "
+                      f"after {EXTERNAL_STOP_GRACE_S:g} s: stopping the run")
+            return False
+        return True
+
+
+def launch(cfg: RunConfig, *, quiet: bool = False, external_plant: bool = False,
+           plant_timeout: float | None = None) -> LaunchResult:
+    """Run ``cfg`` to its end; with ``external_plant`` every process but the plant, waiting
+    ``plant_timeout`` seconds at most (None: until interrupted) for a plant of its own."""
+    # A missing or bad Zenoh config file stops us before any process; an external plant's
+    # Zenoh config is its own business.
+    check_zenoh_configs(cfg, [p for p in PROCESSES if not (external_plant and p == "plant")])
     rec_dir = Path(cfg.recordings_dir)
     rec_dir.mkdir(parents=True, exist_ok=True)
     from irl.services.store import reset
@@ -195,17 +260,30 @@ def launch(cfg: RunConfig, *, quiet: bool = False) -> LaunchResult:
         print(f"run {cfg.run_id}: {cfg.plant.name} / {cfg.algorithm.name} / {cfg.clock}, "
               f"seed {cfg.seed}; logs in {log_path}", flush=True)
     sup = None
+    plant: ExternalPlant | None = None
     try:
         with open(log_path, "ab") as log:
+
+            def note(line: str) -> None:
+                log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} launcher {line}\n".encode())
+                log.flush()
+                if not quiet:
+                    print(line, flush=True)
+
             sup = Supervisor(cfg, bus, progress, lambda n: _spawn(n, config_path, log), log,
                              quiet)
             procs["recorder"] = _spawn("recorder", config_path, log)
             if not bus.wait_alive(["recorder"], timeout=30):
                 raise RuntimeError(f"recorder did not start; see {log_path}")
             for name in ORDER[1:]:
-                procs[name] = _spawn(name, config_path, log)
+                if not (external_plant and name == "plant"):
+                    procs[name] = _spawn(name, config_path, log)
+            if external_plant:
+                sup.external.add("plant")  # its first token is a started event, as ours
+                plant = ExternalPlant(cfg, sup.live, plant_timeout, note)
+                note(plant.waiting_line())
             t_end = None  # --duration counts from the plant's first state, not from start-up
-            while procs["plant"].poll() is None:
+            while plant.running(progress) if plant else procs["plant"].poll() is None:
                 try:
                     sup.check(procs)
                 except RuntimeError as e:
@@ -225,8 +303,10 @@ def launch(cfg: RunConfig, *, quiet: bool = False) -> LaunchResult:
         for name in reversed(ORDER):  # plant first, recorder last
             if name in procs:
                 codes[name] = _stop(procs[name], timeout=15 if name == "recorder" else 10)
-                if name == "plant":
-                    _wait_quiet(progress, trials, stats, cfg.run_id)
+            # After the plant's end, the last transitions learned; not after an interrupt of
+            # an external plant still stepping (its stream would keep the bus busy).
+            if name == "plant" and (name in procs or (plant is not None and plant.left)):
+                _wait_quiet(progress, trials, stats, cfg.run_id)
         _pump(progress, trials, stats, cfg.run_id, timeout=0)
         bus.close()
         signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -70,6 +70,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="FILE",
                    help="a new run starting from this recording's database and last weights "
                         "(its config, with any flags given here applied)")
+    p.add_argument("--external-plant", action="store_true",
+                   help="start every process but the plant and wait for a plant of your own "
+                        "on the bus; the run ends when it leaves (docs/plant-protocol.md)")
+    p.add_argument("--plant-timeout", type=float, metavar="S",
+                   help="with --external-plant: exit 1 if no plant is up within S seconds "
+                        "(default: wait until Ctrl-C)")
 
     p = sub.add_parser("learn", help="the learner's algorithm offline on a recording")
     p.add_argument("file")
@@ -151,6 +157,8 @@ def _launch(a: argparse.Namespace) -> None:
     """``irl launch``: the four processes; then the recording's learning curve beside it."""
     if a.resume:
         check_header(a.resume)  # a bad FILE fails at once, before torch is imported
+    if a.plant_timeout is not None and not a.external_plant:
+        raise ConfigError("--plant-timeout is for --external-plant (our own plant needs none)")
     from irl.services.launcher import launch
 
     o = _run_overrides(a)
@@ -166,7 +174,8 @@ def _launch(a: argparse.Namespace) -> None:
         o["run_id"] = a.run_id or \
             f"{build_config(a.profile, o).run_id}-{time.strftime('%Y%m%d-%H%M%S')}"
         cfg = build_config(a.profile, o)
-    res = launch(cfg, quiet=a.quiet)
+    res = launch(cfg, quiet=a.quiet, external_plant=a.external_plant,
+                 plant_timeout=a.plant_timeout)
     if res.recording.exists():
         from irl.services import recordings
         from irl.tools import plots
