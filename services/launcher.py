@@ -141,7 +141,10 @@ class Supervisor:
         for name in (procs.keys() | self.external) - self.started:
             if name in self.live.alive:
                 self.started.add(name)
-                self.event(name, "started", downtime_s=self.live.up_at[name] - self.t0)
+                # An external plant may hold its token before we watch: its history sample
+                # can come before t0 is set. Up before the launch is up at once.
+                self.event(name, "started",
+                           downtime_s=max(0.0, self.live.up_at[name] - self.t0))
         for name, p in procs.items():
             if name == "plant" or p.poll() is None:
                 continue

@@ -37,13 +37,13 @@ def _start_plant(cfg: RunConfig, log: Path) -> subprocess.Popen:
 
 
 def _finish(proc: subprocess.Popen, timeout: float) -> str:
-    """Its stdout once it has exited; killed if it has not within ``timeout``."""
+    """Its stdout once it has exited; killed if it has not within ``timeout`` (its return
+    code then says so, and the assertions on it show what it wrote)."""
     try:
         return proc.communicate(timeout=timeout)[0] or ""
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate()[0] or ""
 
 
 def _check_recording(cfg: RunConfig, path: Path) -> dict[str, list]:
