@@ -30,3 +30,17 @@ def test_bad_trial_choices_are_one_line(lockstep_recording, tmp_path, trials, sa
     _cfg, res = lockstep_recording
     with pytest.raises(RecordingError, match=said):
         write_video(res.recording, tmp_path / "v.gif", trials)
+
+
+def test_the_command_line_writes_it_or_says_why_not_in_one_line(lockstep_recording, tmp_path,
+                                                                capsys) -> None:
+    from irl.tools.cli import main
+
+    _cfg, res = lockstep_recording
+    main(["replay", "video", str(res.recording), "-o", str(tmp_path / "a.gif"), "--trials", "2"])
+    assert (tmp_path / "a.gif").stat().st_size > 0
+    with pytest.raises(SystemExit) as e:
+        main(["replay", "video", str(res.recording), "-o", str(tmp_path / "a.avi")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "a .gif or .mp4 file" in err

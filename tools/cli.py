@@ -123,6 +123,13 @@ def parser() -> argparse.ArgumentParser:
     q = rs.add_parser("recover", help="a finished copy of what an unfinished file holds")
     q.add_argument("file")
     q.add_argument("-o", "--out", help="default: FILE's name .recovered.mcap")
+    q = rs.add_parser("video", help="chosen trials drawn frame by frame (.gif; .mp4 with "
+                      "imageio's ffmpeg)")
+    q.add_argument("file")
+    q.add_argument("-o", "--out", required=True, help="out.gif or out.mp4")
+    q.add_argument("--trials", nargs="+", default=["1", "last"],
+                   help="1-based trial numbers, 'last', -k or a-b (1 last)")
+    q.add_argument("--speed", type=float, default=1.0, help="times the plant's own pace")
     q = rs.add_parser("publish", help="a recording back on the bus, with its timing")
     q.add_argument("file")
     q.add_argument("--speed", type=float, default=1.0, help="time scale; 0 = as fast as possible")
@@ -243,6 +250,11 @@ def _replay(a: argparse.Namespace) -> None:
         print(f"{r.out}: {r.messages} messages, {r.channels} channels, {r.schemas} "
               f"schemas, {r.metadata} metadata"
               + (" (the source was finished already)" if r.complete else ""))
+    elif a.replay_cmd == "video":
+        from irl.tools.video import write_video
+
+        out = write_video(a.file, a.out, a.trials, a.speed)
+        print(f"wrote {out}")
     elif a.replay_cmd == "publish":
         replay.publish(a.file, speed=a.speed, run_id=a.run_id, base_port=a.base_port,
                        wait_for=a.wait_for, topics=set(a.topics) if a.topics else None)

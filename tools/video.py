@@ -69,8 +69,10 @@ def write_video(path: str | Path, out: str | Path, trials: list[str], speed: flo
     """Write the video; returns its path."""
     if not speed > 0:
         raise RecordingError(f"--speed must be > 0, got {speed}")
-    imgs, dt = frames(path, trials)
     out = Path(out)
+    if out.suffix not in (".gif", ".mp4"):
+        raise RecordingError(f"{out}: a .gif or .mp4 file")
+    imgs, dt = frames(path, trials)
     fps = speed / dt
     if out.suffix == ".gif":
         from PIL import Image
@@ -79,7 +81,7 @@ def write_video(path: str | Path, out: str | Path, trials: list[str], speed: flo
         # GIF frame times are in ms, in steps of 10: the nearest, at least 20 ms
         pil[0].save(out, save_all=True, append_images=pil[1:], loop=0,
                     duration=max(20, round(1000 / fps / 10) * 10))
-    elif out.suffix == ".mp4":
+    else:
         try:
             import imageio.v3 as iio
 
@@ -88,6 +90,4 @@ def write_video(path: str | Path, out: str | Path, trials: list[str], speed: flo
             raise RecordingError(f"{out}: mp4 needs imageio with ffmpeg "
                                  f"(pip install imageio[ffmpeg]): {e}; .gif works as it is") \
                 from None
-    else:
-        raise RecordingError(f"{out}: a .gif or .mp4 file")
     return out
