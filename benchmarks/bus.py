@@ -9,9 +9,11 @@ JSON; ``Inbox``: the Zenoh callback's queue, the topic and schema checks, ``mode
 over the embedded default Zenoh config (peer mesh on loopback TCP, the control topics at
 REAL_TIME priority, express). The same exchange is also timed with raw bytes on a Zenoh key
 (no pydantic, no Inbox checks, the same callback and queue hand-off), which splits the floor
-into Zenoh's and ours. Printed: the round trip (one state out, its action back) p50 / p99 / max
-in ms and round trips per second, one at a time as in lockstep. The lockstep pipeline does two
-such exchanges a step (state -> action, transition -> weights) and the realtime latency one.
+into Zenoh's and ours; the two paths alternate in blocks of 50, so that the host's minute
+(its CPU steal comes in bursts) weighs on both alike. Printed: the round trip (one state out,
+its action back) p50 / p99 / max in ms and round trips per second, one at a time as in
+lockstep. The lockstep pipeline does two such exchanges a step (state -> action, transition ->
+weights) and the realtime latency one.
 
     python -m benchmarks.bus --pause 0.1 --hogs 2 --sched fifo
 
@@ -35,7 +37,6 @@ import argparse
 import gc
 import json
 import os
-import queue
 import subprocess
 import sys
 import time
@@ -49,33 +50,40 @@ from irl.tools.profiles import build_config
 from tests.conftest import free_port_block
 
 ECHO = """
-import json, os, queue, sys
+import json, os, sys
 import zenoh
 if sys.argv[2] == "fifo":  # before the session, so that its threads inherit it
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
 if sys.argv[3] == "freeze":
     import gc
 from irl.core.config import RunConfig
-from irl.messages import PlantState
+from irl.messages import PlantState, topic_of
 from irl.services.bus import Bus
 cfg = RunConfig.model_validate(json.loads(sys.argv[1]))
 bus = Bus(cfg, "explorer")
 states = bus.subscribe("plant/state")
-raw = queue.SimpleQueue()
-bus.session.declare_subscriber("bench/raw/state", lambda s: raw.put(s.payload.to_bytes()))
+# The raw path's samples join the same queue (its callback hands over the bytes alone), so the
+# two paths can be timed in alternate blocks, under the same minute of the host.
+bus.session.declare_subscriber("bench/raw/state",
+                               lambda s: states.q.put(("raw", s.payload.to_bytes(), "")))
 pub = bus.session.declare_publisher("bench/raw/action", priority=zenoh.Priority.REAL_TIME,
                                     express=True)
 bus.declare_alive()
 if sys.argv[3] == "freeze":
     gc.freeze()
-while True:  # first the services' path, until the sentinel state
-    s = states.get(PlantState, cfg.run_id, timeout=None)
-    if s.trial_step == 999_999_999:
-        break
+while True:
+    k, payload, encoding = states.q.get()
+    if k == "raw":
+        if payload == b"stop":
+            break
+        pub.put(payload)
+        continue
+    t = topic_of(k)  # the checks of Inbox.get_raw, then Inbox.get's decode
+    if t is None or encoding != t.encoding:
+        continue
+    s = states.decode(payload, PlantState, cfg.run_id)
     bus.publish("explorer/action", s.plant_time, step=s.step, u=[0.0], theta=[0.0],
                 logphi=-1.6, weights_version=s.step)
-while (b := raw.get()) != b"stop":  # then raw bytes, until b"stop"
-    pub.put(b)
 bus.close()
 """
 
@@ -111,6 +119,7 @@ else:  # learner
 bus.close()
 """
 
+BLOCK = 50  # round trips of one path before the other's
 X = [0.1234567890123, -0.9876543210987, 3.14159265358979, 0.5]  # a cart-pole state's width
 
 
@@ -120,9 +129,10 @@ def percentiles(rtt: list[float]) -> str:
             f"  {1e3 / a.mean():8,.0f} round trips/s")
 
 
-def services_path(bus: Bus, actions, run_id: str, n: int, pause: float = 0.0) -> list[float]:
+def services_path(bus: Bus, actions, run_id: str, n: int, pause: float = 0.0,
+                  first: int = 0) -> list[float]:
     out = []
-    for k in range(n):
+    for k in range(first, first + n):
         if pause:
             time.sleep(pause)
         t0 = time.perf_counter()
@@ -134,23 +144,18 @@ def services_path(bus: Bus, actions, run_id: str, n: int, pause: float = 0.0) ->
     return out
 
 
-def raw_path(session: zenoh.Session, n: int, pause: float = 0.0) -> list[float]:
-    got: queue.SimpleQueue[bytes] = queue.SimpleQueue()
-    sub = session.declare_subscriber("bench/raw/action", lambda s: got.put(s.payload.to_bytes()))
-    pub = session.declare_publisher("bench/raw/state", priority=zenoh.Priority.REAL_TIME,
-                                    express=True)
+def raw_path(pub, actions, n: int, pause: float = 0.0) -> list[float]:
+    """Raw bytes out on ``pub``; the answer arrives in ``actions``' queue marked "raw"."""
     payload = json.dumps({"x": X, "step": 0}).encode()
-    time.sleep(0.5)  # the subscriptions propagate
     out = []
     for _ in range(n):
         if pause:
             time.sleep(pause)
         t0 = time.perf_counter()
         pub.put(payload)
-        got.get(timeout=1.0)
+        while actions.q.get(timeout=1.0)[0] != "raw":
+            pass
         out.append(time.perf_counter() - t0)
-    pub.put(b"stop")
-    sub.undeclare()
     return out
 
 
@@ -236,16 +241,24 @@ def main() -> None:
     bus = Bus(cfg, "plant")
     try:
         actions = bus.subscribe("explorer/action")
+        bus.session.declare_subscriber(
+            "bench/raw/action", lambda s: actions.q.put(("raw", s.payload.to_bytes(), "")))
+        pub = bus.session.declare_publisher("bench/raw/state",
+                                            priority=zenoh.Priority.REAL_TIME, express=True)
         if not bus.wait_alive(["explorer"], timeout=30):
             raise SystemExit("the echo process did not come up")
         time.sleep(0.5)
         services_path(bus, actions, cfg.run_id, 200)  # warm-up: connections, first messages
+        raw_path(pub, actions, 200)
         if a.gc == "freeze":
             gc.freeze()
-        svc = services_path(bus, actions, cfg.run_id, a.n, a.pause)
-        bus.publish("plant/state", 0.0, step=0, trial=0, trial_step=999_999_999, x=X,
-                    deadline_misses=0)
-        raw = raw_path(bus.session, a.n, a.pause)
+        svc, raw, step = [], [], 200
+        while len(svc) < a.n:  # alternate blocks: both paths see the same minutes of the host
+            k = min(BLOCK, a.n - len(svc))
+            svc += services_path(bus, actions, cfg.run_id, k, a.pause, first=step)
+            raw += raw_path(pub, actions, k, a.pause)
+            step += k
+        pub.put(b"stop")
     finally:
         echo.wait(timeout=10)
         bus.close()

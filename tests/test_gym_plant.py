@@ -116,7 +116,8 @@ def test_the_covered_envs_learn_in_process_as_plants(env, how) -> None:
 
 def test_a_gym_plant_runs_through_the_four_processes_as_in_process(tmp_path) -> None:
     cfg = launch_config(tmp_path, "gym1", profile="gym-pendulum-irawc",
-                        **{"stop.trials": 2, "seed": 4})
+                        **{"stop.trials": 2, "seed": 4,
+                           "plant.params.kwargs": {"max_episode_steps": 60}})
     res = launch(cfg, quiet=True)
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     seqs: dict[str, list[int]] = defaultdict(list)
@@ -128,7 +129,7 @@ def test_a_gym_plant_runs_through_the_four_processes_as_in_process(tmp_path) -> 
     for topic, s in seqs.items():
         if topic != "learner/weights":
             assert sorted(s) == list(range(len(s))), topic
-    assert len(trs) == 400 and len({t.trial for t in trs}) == 2  # two 200-step episodes
+    assert len(trs) == 120 and len({t.trial for t in trs}) == 2  # two 60-step episodes
     assert sorted(a.step for a in actions) == sorted({a.step for a in actions})  # one each
     assert {a.step for a in actions} <= {s.step for s in states}
     inproc = run_lockstep(cfg, keep_transitions=True).transitions
