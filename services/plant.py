@@ -186,6 +186,9 @@ class PlantLoop:
                              self.step, "explorer's token gone" if gone
                              else f"{self.in_a_row} missed in a row", u.tolist(), self.trial)
         res = p.step(u)
+        if why := res.info.get("rejected"):  # a gym plant's non-finite step ends its trial
+            self.log.warning("step %d of trial %d rejected by the plant (%s): the trial ends "
+                             "as a time-out at the last finite state", self.step, self.trial, why)
         self.held = np.asarray(res.info.get("applied", u), dtype=float)
         self.x = res.obs
         self.step += 1
