@@ -10,11 +10,19 @@ from irl.tools.profiles import build_config
 
 
 def free_port_block(n: int = 5) -> int:
-    """A base port with n consecutive free loopback ports (launches in one session differ)."""
+    """A base port with n consecutive free loopback ports (launches in one session differ),
+    below the kernel's ephemeral range: a port found free there stays free until a listener
+    takes it, whereas in the range any outgoing connection may be given it meanwhile (a CI run
+    once failed so: "Address already in use" on a port of the block)."""
     import random
 
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            ephemeral = int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        ephemeral = 32768  # Linux's default
     for _ in range(200):
-        base = random.randint(20000, 60000)
+        base = random.randint(10000, max(10001, ephemeral - n - 1))
         socks = []
         try:
             for i in range(n):
