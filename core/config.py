@@ -578,8 +578,9 @@ def error_line(e: ValidationError) -> str:
     more = f" (and {e.error_count() - 1} more)" if e.error_count() > 1 else ""
     if err["type"] == "union_tag_invalid":  # an unknown plant or algorithm name
         ctx = err.get("ctx", {})
+        known = str(ctx.get("expected_tags")).replace("'gym'", "'gym:<env id>'")
         return (f"config field {'.'.join(loc)}.name: unknown {loc[-1]} {ctx.get('tag')!r}; "
-                f"known: {ctx.get('expected_tags')}")
+                f"known: {known}")
     tag = loc.pop(1) if len(loc) > 1 and loc[0] in ("plant", "algorithm") else None
     field = ".".join(loc) or "(config)"
     if err["type"] in ("extra_forbidden", "unexpected_keyword_argument") and tag:

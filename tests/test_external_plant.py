@@ -5,19 +5,14 @@ dimensions and normalisation). Its recording passes the checks a built-in plant'
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
-from collections import defaultdict
 from pathlib import Path
 
-from mcap.reader import make_reader
-
 from irl.core.config import RunConfig
-from irl.messages import TOPICS, topic_of
 from irl.services.launcher import launch
-from irl.services.recordings import iter_messages, load
 from tests.conftest import free_port_block, launch_config
+from tests.recording_checks import check_recording
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "external_plant.py"
 TRIALS, TRIAL_STEPS = 3, 20
@@ -46,47 +41,6 @@ def _finish(proc: subprocess.Popen, timeout: float) -> str:
         return proc.communicate()[0] or ""
 
 
-def _check_recording(cfg: RunConfig, path: Path) -> dict[str, list]:
-    """tests/test_pipeline.py's checks of a recording; returns its messages by topic."""
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    channels = {ch.topic: ch for ch in summary.channels.values()}
-    assert set(channels) == {f"irl/{cfg.run_id}/{s}" for s in TOPICS}
-    for ch in channels.values():
-        schema = summary.schemas[ch.schema_id]
-        assert ch.message_encoding == "json" and schema.encoding == "jsonschema"
-        assert json.loads(schema.data) == topic_of(ch.topic).model.model_json_schema()
-    counts = summary.statistics.channel_message_counts
-    assert all(counts.get(ch.id, 0) > 0 for ch in channels.values())
-
-    msgs: dict[str, list] = defaultdict(list)
-    for topic, m in iter_messages(path):
-        msgs[topic].append(m)
-    for topic, ms in msgs.items():
-        if topic != "learner/weights":  # lockstep records every record.weights_every-th
-            assert sorted(m.seq for m in ms) == list(range(len(ms))), topic
-    states = sorted(msgs["plant/state"], key=lambda m: m.seq)
-    # The plant's step ids: one a period, the reset's period included; no parking here.
-    assert [s.step for s in states] == list(range(len(states)))
-    assert all((s.trial_step == 0) == (s.reward is None) for s in states)
-    assert all(len(s.x) == 3 for s in states)
-    actions = defaultdict(int)
-    for a in msgs["explorer/action"]:
-        actions[a.step] += 1
-    need = {s.step for s in states if not (s.terminal or s.truncated)}
-    assert all(n == 1 for n in actions.values()) and set(actions) <= need
-    versions = [w.version for w in msgs["learner/weights"]]
-    assert versions == sorted(set(versions)) and versions[0] == 0
-    assert versions[-1] == len(msgs["explorer/transition"])
-    rec = load(path)
-    assert len(rec.trials) == TRIALS
-    assert [e.kind for e in sorted(msgs["plant/trial"], key=lambda m: m.seq)] == \
-        ["start", "end"] * TRIALS
-    started = {e.process for e in msgs["launcher/process"] if e.kind == "started"}
-    assert started == {"recorder", "learner", "explorer", "plant"}  # the plant's token seen
-    return msgs
-
-
 def test_an_external_plant_runs_lockstep_trials_through_irl_launch(tmp_path) -> None:
     run, port = "ext-lock", free_port_block()
     launcher = subprocess.Popen(
@@ -107,7 +61,7 @@ def test_an_external_plant_runs_lockstep_trials_through_irl_launch(tmp_path) -> 
     assert f"waiting for an external plant on irl/{run}/alive/plant, its Zenoh peer on " \
         f"tcp/127.0.0.1:{port + 3}" in out
     assert "external plant left" in out and "Traceback" not in out + err
-    msgs = _check_recording(cfg, tmp_path / f"{run}.mcap")
+    msgs = check_recording(cfg, tmp_path / f"{run}.mcap", TRIALS)
     # Lockstep: every state that does not end its trial answered, every step learned from.
     ends = [e for e in msgs["plant/trial"] if e.kind == "end"]
     assert [(e.steps, e.reason) for e in ends] == [(TRIAL_STEPS, "timeout")] * TRIALS
@@ -129,7 +83,7 @@ def test_an_external_plant_runs_realtime_trials(tmp_path) -> None:
     assert plant.returncode == 0, (tmp_path / "plant.log").read_text()
     assert res.exit_codes == {"explorer": 0, "learner": 0, "recorder": 0}
     assert res.trials == TRIALS and not res.interrupted
-    msgs = _check_recording(cfg, res.recording)
+    msgs = check_recording(cfg, res.recording, TRIALS)
     states = sorted(msgs["plant/state"], key=lambda m: m.seq)
     need = [s for s in states if not (s.terminal or s.truncated)]
     assert len(msgs["explorer/action"]) >= 0.8 * len(need)  # most states answered

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections import defaultdict
-
 import gymnasium
 import numpy as np
 import pytest
@@ -16,6 +14,7 @@ from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
 from irl.tools.profiles import build_config
 from tests.conftest import launch_config
+from tests.recording_checks import check_recording
 
 
 class NaNAfter(gymnasium.Env):
@@ -74,6 +73,8 @@ def test_an_unbounded_observation_is_normalised_from_a_probe_recorded_in_the_con
 
 
 @pytest.mark.parametrize(("name", "params", "said"), [
+    ("cartpol", {}, "unknown plant 'cartpol'; known: 'cartpole', 'weightlifting', 'mimo', "
+                    "'gym:<env id>'"),
     ("gym:NoSuchEnv-v0", {}, "doesn't exist"),
     ("gym:CartPole-v1", {}, "action space is Discrete"),
     ("gym:irl-test/NaNAfter-v0", {}, "non-finite observation in the random-policy probe"),
@@ -120,18 +121,8 @@ def test_a_gym_plant_runs_through_the_four_processes_as_in_process(tmp_path) -> 
                            "plant.params.kwargs": {"max_episode_steps": 60}})
     res = launch(cfg, quiet=True)
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
-    seqs: dict[str, list[int]] = defaultdict(list)
-    states, actions, trs = [], [], []
-    for topic, m in iter_messages(res.recording):
-        seqs[topic].append(m.seq)
-        {"plant/state": states, "explorer/action": actions,
-         "explorer/transition": trs}.get(topic, []).append(m)
-    for topic, s in seqs.items():
-        if topic != "learner/weights":
-            assert sorted(s) == list(range(len(s))), topic
+    trs = check_recording(cfg, res.recording, trials=2)["explorer/transition"]
     assert len(trs) == 120 and len({t.trial for t in trs}) == 2  # two 60-step episodes
-    assert sorted(a.step for a in actions) == sorted({a.step for a in actions})  # one each
-    assert {a.step for a in actions} <= {s.step for s in states}
     inproc = run_lockstep(cfg, keep_transitions=True).transitions
     assert [(tuple(t.x), tuple(t.u), t.r) for t in trs] == \
         [(tuple(t.x), tuple(t.u), t.r) for t in inproc]
