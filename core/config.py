@@ -448,6 +448,11 @@ class RecordConfig(_Strict):
         "irl.services.restore.relearn). Realtime records every version whatever N: its "
         "learner's weights depend on timing and cannot be relearned"
     )
+    view: bool = Field(
+        True, description="also the views' channels, derived from the states and trial ends "
+        "(irl.services.view): /scene (the plant in Foxglove's 3D panel), /plant/series and "
+        "/learning_curve, so the file plays back in Foxglove as the live view shows a run"
+    )
 
 
 class SuperviseConfig(_Strict):

@@ -5,8 +5,10 @@ are stored in MCAP, under the model's JSON Schema.
 
 from irl.messages.models import (
     Action,
+    CurvePoint,
     Header,
     LearnerStats,
+    PlantSeries,
     PlantState,
     PolicyWeights,
     ProcessEvent,
@@ -32,8 +34,10 @@ __all__ = [
     "SERVICES",
     "TOPICS",
     "Action",
+    "CurvePoint",
     "Header",
     "LearnerStats",
+    "PlantSeries",
     "PlantState",
     "PolicyWeights",
     "Process",

@@ -128,3 +128,34 @@ class ProcessEvent(Header):
         None, ge=0, description="started: from the launch; restarted: from the death seen, "
         "to the (new) process's liveliness token"
     )
+
+
+# The views' own channels (the live Foxglove server, the browser page, the recordings' view
+# channels): derived from the run's messages by ``services/view.py``, never on the bus. Plain
+# models without the Header: a viewer plots them by field name, whatever the run.
+
+
+class CurvePoint(BaseModel):
+    """The learning curve, one point per finished trial: the step-weighted average of the last
+    ``window`` trials (7.2.2's figures; fewer while there are fewer)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    trial: int = Field(ge=1, description="trials finished")
+    steps: int = Field(ge=0, description="the trial's steps")
+    reward_per_step: float = Field(description="the trial's total reward over its steps")
+    average: float = Field(description="step-weighted average of the last `window` trials")
+    window: int = Field(ge=1)
+    plant_time: float = Field(ge=0, description="plant time [s] at the trial's end")
+
+
+class PlantSeries(BaseModel):
+    """One control instant's plot-ready values, by name: the plant's outputs (and, for MIMO,
+    their references), the reward and the last action."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    trial: int = Field(ge=0)
+    step: int = Field(ge=0)
+    plant_time: float = Field(ge=0)
+    values: dict[str, float]

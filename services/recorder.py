@@ -7,6 +7,11 @@ A recorder restarted in a run whose file exists writes the next segment ``<run>.
 
 The learner's weights are written as ``record.weights_every`` says (``WeightsFilter``): in
 lockstep every N-th version and the run's last, in realtime every version.
+
+With ``record.view`` (the default) the file also holds the views' channels (``/scene``,
+``/plant/series``, ``/learning_curve``; ``services/view.py``), derived here from the states,
+actions and trial ends as they are recorded, so Foxglove plays the file back as the live view
+shows the run.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from irl.core.seeding import derive_seeds
 from irl.messages import TOPICS, PolicyWeights, key, topic_of
 from irl.services.bus import Bus
 from irl.services.process import StopFlag, raise_priority, setup_logging
+from irl.services.view import VIEW_CHANNELS, RunView
 
 FLUSH_PERIOD_S = 0.5
 DRAIN_MAX_S = 2.0  # after the stop request, record what is still in flight for at most this
@@ -70,6 +76,12 @@ class McapRecording:
             self.channels[key(cfg.run_id, suffix)] = self.w.register_channel(
                 topic=key(cfg.run_id, suffix), message_encoding="json", schema_id=schema,
             )
+        self.view = RunView(cfg) if cfg.record.view else None
+        for vc in VIEW_CHANNELS if self.view else ():
+            schema = self.w.register_schema(name=vc.schema_name, encoding=vc.schema_encoding,
+                                            data=vc.schema_data)
+            self.channels[vc.topic] = self.w.register_channel(
+                topic=vc.topic, message_encoding=vc.message_encoding, schema_id=schema)
         self.seq: dict[int, int] = {}
         self.count = 0
         self.last_flush = time.monotonic()
@@ -83,6 +95,12 @@ class McapRecording:
         self.count += 1
         if time.monotonic() - self.last_flush >= FLUSH_PERIOD_S:
             self.flush()
+
+    def write_view(self, msg, publish_ns: int) -> None:
+        """The view channels' messages that ``msg`` gives, stamped as ``msg`` travelled."""
+        if self.view is not None:
+            for topic, data in self.view.feed(msg, publish_ns):
+                self.write(topic, data, publish_ns)
 
     def flush(self) -> None:
         self.w.flush()
@@ -154,6 +172,7 @@ def run(cfg: RunConfig) -> None:
                     publish_ns = int(msg.wall_time * 1e9)
                     if weights.keep(k, payload, msg, publish_ns):
                         rec.write(k, payload, publish_ns)
+                    rec.write_view(msg, publish_ns)
                     last_valid = time.monotonic()
             if rec.count and time.monotonic() - rec.last_flush >= FLUSH_PERIOD_S:
                 rec.flush()

@@ -84,12 +84,14 @@ def load(path: str | Path) -> Recording:
             if summary.statistics:
                 for ch_id, n in summary.statistics.channel_message_counts.items():
                     rec.counts[summary.channels[ch_id].topic] = n
+    if summary is None:  # unfinished: every channel's messages counted as they are read
+        with open(path, "rb") as f:
+            for schema, channel, _message in raw_messages(f):
+                rec.counts[channel.topic] += 1
+                rec.channels.setdefault(channel.topic, schema.name if schema else "")
     for suffix, msg in iter_messages(path, None if summary is None else {"plant/trial"}):
-        if summary is None:
-            rec.counts[f"irl/{msg.run_id}/{suffix}"] += 1
-            rec.channels.setdefault(f"irl/{msg.run_id}/{suffix}", "")
-            if suffix == "recorder/meta":
-                rec.config, rec.seeds = msg.config, msg.seeds
+        if summary is None and suffix == "recorder/meta":
+            rec.config, rec.seeds = msg.config, msg.seeds
         if suffix == "plant/trial" and msg.kind == "end":
             rec.trials.append(msg)
     return rec

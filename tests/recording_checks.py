@@ -12,6 +12,7 @@ from irl.core.config import RunConfig
 from irl.core.plants import build_plant
 from irl.messages import TOPICS, topic_of
 from irl.services.recordings import iter_messages, load
+from irl.services.view import CURVE_TOPIC, SCENE_TOPIC, SERIES_TOPIC, VIEW_CHANNELS
 
 
 def check_recording(cfg: RunConfig, path: Path, trials: int) -> dict[str, list]:
@@ -20,8 +21,10 @@ def check_recording(cfg: RunConfig, path: Path, trials: int) -> dict[str, list]:
     versions in order, the trial events), for any plant; returns its messages by topic."""
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
-    channels = {ch.topic: ch for ch in summary.channels.values()}
+    channels = {ch.topic: ch for ch in summary.channels.values() if topic_of(ch.topic)}
+    views = {ch.topic: ch for ch in summary.channels.values() if not topic_of(ch.topic)}
     assert set(channels) == {f"irl/{cfg.run_id}/{s}" for s in TOPICS}
+    assert set(views) == ({vc.topic for vc in VIEW_CHANNELS} if cfg.record.view else set())
     for ch in channels.values():
         schema = summary.schemas[ch.schema_id]
         assert ch.message_encoding == "json" and schema.encoding == "jsonschema"
@@ -53,6 +56,9 @@ def check_recording(cfg: RunConfig, path: Path, trials: int) -> dict[str, list]:
     assert len(rec.trials) == trials
     assert [e.kind for e in sorted(msgs["plant/trial"], key=lambda m: m.seq)] == \
         ["start", "end"] * trials
+    if cfg.record.view:  # a scene and a series per state, a point of the curve per trial
+        n = {t: counts.get(ch.id, 0) for t, ch in views.items()}
+        assert n == {SCENE_TOPIC: len(states), SERIES_TOPIC: len(states), CURVE_TOPIC: trials}
     started = {e.process for e in msgs["launcher/process"] if e.kind == "started"}
     assert started == {"recorder", "learner", "explorer", "plant"}  # the plant's token seen
     return msgs

@@ -24,6 +24,7 @@ from irl.services.recordings import iter_messages
 from irl.services.restore import resume_algorithm
 from irl.services.store import TRANSITIONS, read_transitions, reset, store_dir
 from irl.services.transition_log import read_log
+from irl.services.view import VIEW_CHANNELS
 from irl.tools import replay
 from irl.tools.learn import learn
 from irl.tools.profiles import CLEAR, config_from
@@ -145,7 +146,9 @@ def test_recorder_killed_file_reads_and_recovers(killed_recorder, tmp_path):
     assert not path.read_bytes().endswith(b"\x89MCAP0\r\n")  # unfinished: no footer magic
     out = tmp_path / "clean.mcap"
     r = replay.recover(path, out)
-    assert not r.complete and r.schemas == r.channels == len(TOPICS) and r.metadata == 1
+    # the bus's topics and the views' channels (record.view), each with its schema
+    n_channels = len(TOPICS) + len(VIEW_CHANNELS)
+    assert not r.complete and r.schemas == r.channels == n_channels and r.metadata == 1
     with open(out, "rb") as f:  # a finished file: summary, statistics, metadata
         reader = make_reader(f)
         summary = reader.get_summary()

@@ -15,6 +15,7 @@ from irl.core.runner import run_lockstep
 from irl.messages import TOPICS, topic_of
 from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
+from irl.services.view import VIEW_CHANNELS
 from irl.tools.profiles import CLEAR
 from tests.conftest import launch_config
 
@@ -41,8 +42,13 @@ def test_mcap_has_every_channel_with_its_schema(lockstep_recording):
     with open(res.recording, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
-        topics = {ch.topic: ch for ch in summary.channels.values()}
+        topics = {ch.topic: ch for ch in summary.channels.values() if topic_of(ch.topic)}
+        views = {ch.topic: ch for ch in summary.channels.values() if not topic_of(ch.topic)}
         assert set(topics) == {f"irl/{cfg.run_id}/{s}" for s in TOPICS}
+        # and the views' channels (record.view), under the schemas the live view advertises
+        assert {t: (ch.message_encoding, summary.schemas[ch.schema_id].name)
+                for t, ch in views.items()} == {
+            vc.topic: (vc.message_encoding, vc.schema_name) for vc in VIEW_CHANNELS}
         for ch in topics.values():
             schema = summary.schemas[ch.schema_id]
             assert ch.message_encoding == "json" and schema.encoding == "jsonschema"
