@@ -45,6 +45,28 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--recordings", help="directory for the MCAP file (recordings/)")
 
 
+def _add_live_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--live", action="store_true",
+                   help="serve the run live to Foxglove (a WebSocket server; open "
+                        "deploy/foxglove/irl.json as the layout)")
+    p.add_argument("--live-port", type=int, default=8765, metavar="PORT",
+                   help="the Foxglove WebSocket server's port (8765)")
+    p.add_argument("--web-port", type=int, metavar="PORT",
+                   help="also serve a page that draws the run live, for a plain browser "
+                        "(implies --live)")
+    p.add_argument("--live-host", default="127.0.0.1", metavar="HOST",
+                   help="where the live view listens (loopback; 0.0.0.0 exposes the run, "
+                        "its config and weights, to the network without authentication)")
+
+
+def _live_options(a: argparse.Namespace):
+    if not (a.live or a.web_port is not None):
+        return None
+    from irl.services.launcher import LiveOptions
+
+    return LiveOptions(a.live_host, a.live_port, a.web_port)
+
+
 def main(argv: list[str] | None = None) -> None:
     """The ``irl`` command: parse, run the subcommand, answer a bad input with one line."""
     a = parser().parse_args(argv)
@@ -76,6 +98,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--plant-timeout", type=float, metavar="S",
                    help="with --external-plant: exit 1 if no plant is up within S seconds "
                         "(default: wait until Ctrl-C)")
+    _add_live_args(p)
 
     p = sub.add_parser("learn", help="the learner's algorithm offline on a recording")
     p.add_argument("file")
@@ -130,6 +153,10 @@ def parser() -> argparse.ArgumentParser:
     q.add_argument("--trials", nargs="+", default=["1", "last"],
                    help="1-based trial numbers, 'last', -k or a-b (1 last)")
     q.add_argument("--speed", type=float, default=1.0, help="times the plant's own pace")
+    q = rs.add_parser("scene", help="a copy of an older recording with the view channels "
+                                    "(/scene, /plant/series, /learning_curve) for Foxglove")
+    q.add_argument("file")
+    q.add_argument("-o", "--out", help="default: FILE's name .scene.mcap")
     q = rs.add_parser("publish", help="a recording back on the bus, with its timing")
     q.add_argument("file")
     q.add_argument("--speed", type=float, default=1.0, help="time scale; 0 = as fast as possible")
@@ -138,6 +165,7 @@ def parser() -> argparse.ArgumentParser:
     q.add_argument("--wait-for", nargs="+", metavar="PROCESS",
                    help="first wait for these processes' liveliness tokens of the run")
     q.add_argument("--topics", nargs="+", metavar="PROCESS/TOPIC", help="only these topics")
+    _add_live_args(q)
 
     p = sub.add_parser("service", help="run one process of a run (the launcher does; so do "
                        "you, one process per command, to spread a run over hosts)")
@@ -182,7 +210,7 @@ def _launch(a: argparse.Namespace) -> None:
             f"{build_config(a.profile, o).run_id}-{time.strftime('%Y%m%d-%H%M%S')}"
         cfg = build_config(a.profile, o)
     res = launch(cfg, quiet=a.quiet, external_plant=a.external_plant,
-                 plant_timeout=a.plant_timeout)
+                 plant_timeout=a.plant_timeout, live=_live_options(a))
     if res.recording.exists():
         from irl.services import recordings
         from irl.tools import plots
@@ -255,9 +283,13 @@ def _replay(a: argparse.Namespace) -> None:
 
         out = write_video(a.file, a.out, a.trials, a.speed)
         print(f"wrote {out}")
+    elif a.replay_cmd == "scene":
+        out, n = replay.add_views(a.file, a.out)
+        print(f"wrote {out}: {n} view messages added")
     elif a.replay_cmd == "publish":
         replay.publish(a.file, speed=a.speed, run_id=a.run_id, base_port=a.base_port,
-                       wait_for=a.wait_for, topics=set(a.topics) if a.topics else None)
+                       wait_for=a.wait_for, topics=set(a.topics) if a.topics else None,
+                       live=_live_options(a))
     else:
         print(plots.plot_recording(recordings.check_recording(a.file), a.out))
 

@@ -1,4 +1,5 @@
-"""``irl replay``: a recording's summary, its recovery, and its messages back on the bus.
+"""``irl replay``: a recording's summary, its recovery, the views added to an older one, and
+its messages back on the bus (optionally served live to Foxglove and the browser page).
 
 Reading goes through ``irl.services.recordings`` (one reader for the tools and the learner);
 ``irl replay plot`` draws with ``irl.tools.plots``.
@@ -154,16 +155,83 @@ def recover(path: str | Path, out: str | Path | None = None) -> Recovered:
                      n["attachments"], complete)
 
 
+# -- scene: the views' channels added to a recording made without them ------------------------
+
+
+def add_views(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]:
+    """A copy of the finished recording ``path`` with the views' channels (``/scene``,
+    ``/plant/series``, ``/learning_curve``; ``services/view.py``) derived from its messages,
+    as today's recorder writes them; returns the new file and the view messages added. Every
+    record of the source is copied as it is (an unfinished file: ``irl replay recover``
+    first)."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    from irl.services.view import VIEW_CHANNELS, RunView
+
+    rec = check_recording(path)
+    path = rec.path
+    out = Path(out) if out else path.with_name(path.name.removesuffix(".mcap") + ".scene.mcap")
+    if out.resolve() == path.resolve():
+        raise RecordingError("scene: the output must differ from the input")
+    if any(vc.topic in rec.channels for vc in VIEW_CHANNELS):
+        raise RecordingError(f"{path} has the view channels already")
+    view = RunView(RunConfig.from_recorded(rec.config))
+    added = 0
+    with open(path, "rb") as f, open(out, "wb") as g:
+        reader = make_reader(f)
+        try:
+            summary = reader.get_summary()
+        except McapError:
+            summary = None
+        if summary is None:
+            g.close()
+            out.unlink()
+            raise RecordingError(f"{path} is unfinished: `irl replay recover` it first")
+        w = Writer(g, compression=CompressionType.ZSTD)
+        header = reader.get_header()
+        w.start(profile=header.profile, library=header.library)
+        schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data)
+                      for sid, s in summary.schemas.items()}
+        channel_ids = {cid: w.register_channel(c.topic, c.message_encoding,
+                                               schema_ids.get(c.schema_id, 0), dict(c.metadata))
+                       for cid, c in summary.channels.items()}
+        views: dict[str, int] = {}
+        for vc in VIEW_CHANNELS:
+            sid = w.register_schema(vc.schema_name, vc.schema_encoding, vc.schema_data)
+            views[vc.topic] = w.register_channel(vc.topic, vc.message_encoding, sid)
+        seq = dict.fromkeys(views, 0)
+        for meta in reader.iter_metadata():
+            w.add_metadata(meta.name, dict(meta.metadata))
+        for att in reader.iter_attachments():
+            w.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
+        for _schema, channel, m in reader.iter_messages(log_time_order=False):
+            w.add_message(channel_ids[channel.id], log_time=m.log_time, data=m.data,
+                          publish_time=m.publish_time, sequence=m.sequence)
+            t = topic_of(channel.topic)
+            if t is None:
+                continue
+            for topic, data in view.feed(t.model.model_validate_json(m.data), m.publish_time):
+                w.add_message(views[topic], log_time=m.log_time, data=data,
+                              publish_time=m.publish_time, sequence=seq[topic])
+                seq[topic] += 1
+                added += 1
+        w.finish()
+    return out, added
+
+
 # -- publish: a recording back on the bus -------------------------------------------------
 
 
 def publish(path: str | Path, *, speed: float = 1.0, run_id: str | None = None,
             base_port: int | None = None, wait_for: list[str] | None = None,
-            topics: set[str] | None = None, progress=None) -> int:
+            topics: set[str] | None = None, progress=None, live=None) -> int:
     """Publish a recording's messages under ``irl/<run_id>/...`` (the header's run_id
     rewritten), with the recorded inter-message timing (``log_time``, the recorder's receipt
     time) divided by ``speed``; 0 = as fast as possible. Takes the launcher's slot of the
-    embedded peer mesh (port base + 4). Returns the count published."""
+    embedded peer mesh (port base + 4). With ``live`` (``LiveOptions``) the same messages go
+    to the live view as they are published. Returns the count published."""
 
     path = Path(path)
     rec = check_recording(path)
@@ -181,6 +249,14 @@ def publish(path: str | Path, *, speed: float = 1.0, run_id: str | None = None,
     total = sum(rec.counts.values())
     out = progress if progress is not None else sys.stderr
     bus = Bus(new, "launcher")
+    viewer = None
+    if live is not None:
+        from irl.services.live import LiveView
+
+        viewer = LiveView(new, live.host, live.port, live.web_port)
+        print(f"live view: Foxglove on {viewer.url}"
+              + (f", the page on {viewer.web.url}" if viewer.web is not None else ""),
+              file=out, flush=True)
     sent = 0
     try:
         if wait_for:
@@ -203,13 +279,19 @@ def publish(path: str | Path, *, speed: float = 1.0, run_id: str | None = None,
                         time.sleep(min(left, 0.05))
                 data = json.loads(message.data)
                 data["run_id"] = new.run_id
-                bus.put(t.suffix, json.dumps(data).encode())
+                payload = json.dumps(data).encode()
+                bus.put(t.suffix, payload)
+                if viewer is not None:
+                    viewer.feed(channel.topic.replace(f"/{cfg.run_id}/", f"/{new.run_id}/", 1),
+                                payload, t.model.model_validate(data), time.time_ns())
                 sent += 1
                 if time.monotonic() - last_shown > 2.0:
                     last_shown = time.monotonic()
                     print(f"published {sent}/{total} messages", file=out, flush=True)
         time.sleep(0.2)  # let the last ones leave before the session closes
     finally:
+        if viewer is not None:
+            viewer.close()
         bus.close()
     print(f"published {sent} messages as run {new.run_id}", file=out, flush=True)
     return sent
