@@ -74,8 +74,7 @@ class LiveView:
                 self.web = WebView(cfg, host, web_port)
             except OSError as e:
                 self.server.stop()
-                raise LiveViewError(f"live view: cannot serve the page on {host}:{web_port} "
-                                    f"(--web-port): {e}") from None
+                raise LiveViewError(f"{e} (--web-port)") from None
 
     @property
     def url(self) -> str:
