@@ -11,6 +11,7 @@ run starts from the recording it resumed (``persist.resume``), recursively.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 from irl.core.algorithms import Algorithm, make_algorithm
@@ -49,15 +50,22 @@ def recorded(path: str | Path, run_id: str):
     return list(trs.values()), last
 
 
-def _learn_all(algo: Algorithm, msgs) -> None:
+# Wraps the transitions about to be replayed, e.g. ``tqdm`` for ``irl learn``'s progress bar.
+Progress = Callable[[Sequence[TransitionMsg]], Iterable[TransitionMsg]]
+
+
+def _learn_all(algo: Algorithm, msgs, progress: Progress | None = None) -> None:
     build = TransitionBuilder(algo.cfg, algo.plant)
-    for m in msgs:
+    for m in progress(msgs) if progress is not None else msgs:
         tr = build.transition(m)
         if tr is not None:
             algo.update(algo.observe(tr))
 
 
-def relearn(path: str | Path, depth: int = 0) -> tuple[Algorithm, RunConfig, PolicyWeights | None]:
+def relearn(path: str | Path, depth: int = 0, progress: Progress | None = None,
+            ) -> tuple[Algorithm, RunConfig, PolicyWeights | None]:
+    """``progress``, if given, wraps this recording's transitions as they are replayed (not a
+    resumed run's parent's, learned first)."""
     import torch
 
     torch.set_num_threads(1)  # the learner's arithmetic
@@ -68,7 +76,7 @@ def relearn(path: str | Path, depth: int = 0) -> tuple[Algorithm, RunConfig, Pol
     else:
         algo = make_algorithm(cfg, build_plant(cfg), int(seeds["learner"]))
     msgs, last = recorded(path, cfg.run_id)
-    _learn_all(algo, msgs)
+    _learn_all(algo, msgs, progress)
     return algo, cfg, last
 
 

@@ -24,6 +24,10 @@ is reported (one line) and the others go on; the exit status says whether any fa
 The engine is Ray: ``ray.init()`` starts a local one on this machine's cores (one run per core);
 ``--address`` joins a running cluster (``ray start --head`` on one host, ``ray start --address``
 on the others), where each run is scheduled on any node with a free CPU.
+
+Besides its lines, a sweep draws a progress bar over the runs to do, the failed ones beside it,
+on stderr as ``irl.tools.train.progress_bar`` says (a terminal, or ``IRL_PROGRESS=1``); the
+lines are written around it (``tqdm.write``), the same with or without it.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from typing import Any
 
 from irl.core.config import ConfigError, RunConfig
 from irl.tools.profiles import build_config
-from irl.tools.train import run_stem
+from irl.tools.train import progress_bar, run_stem
 
 SPEC_KEYS = {"out", "seeds", "group"}
 GROUP_KEYS = {"profiles", "stop", "set", "scan", "seeds", "tag"}
@@ -132,12 +136,14 @@ def _train_task(cfg_json: str, out: str) -> str:
     """One run, in a Ray worker (its own process: torch and numba set up there)."""
     from irl.tools.train import train
 
-    return str(train(RunConfig.model_validate_json(cfg_json), out, quiet=True))
+    # No bar in a worker: its stderr is Ray's log file, and the driver's bar counts the runs.
+    return str(train(RunConfig.model_validate_json(cfg_json), out, quiet=True, progress=False))
 
 
 def sweep(spec: str | Path, address: str | None = None, jobs: int | None = None,
-          stream=sys.stdout) -> int:
-    """Run the spec's unfinished runs; returns the number that failed."""
+          stream=sys.stdout, progress: bool | None = None) -> int:
+    """Run the spec's unfinished runs; returns the number that failed. ``progress``: the bar
+    over the runs (``irl.tools.train.progress_enabled``)."""
     import ray
 
     out, runs = load_spec(spec)
@@ -155,37 +161,50 @@ def sweep(spec: str | Path, address: str | None = None, jobs: int | None = None,
     try:
         task = ray.remote(num_cpus=1)(_train_task)
         futures = {task.remote(r.cfg.model_dump_json(), str(out)): r for r in todo}
-        return _follow(futures, len(todo), stream)
+        return _follow(futures, len(todo), stream, progress)
     finally:
         ray.shutdown()
 
 
-def _follow(futures: dict, total: int, stream) -> int:
+def _follow(futures: dict, total: int, stream, progress: bool | None = None) -> int:
     """Wait for the runs, a line per finished one and the sweep's progress."""
     import ray
+    from tqdm import tqdm
 
     t0, done, failed = time.monotonic(), 0, []
     slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
     pending = list(futures)
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1, timeout=30.0)
-        for f in ready:
-            run = futures[f]
-            try:
-                ray.get(f)
-                done += 1
-                status = "done"
-            except Exception as e:  # the run's own error, reported; the sweep goes on
-                failed.append(run.name)
-                status = "FAILED: " + " ".join(str(getattr(e, "cause", e) or e).split())[-300:]
-            left = total - done - len(failed)
-            eta = ""
-            if left:  # from the sweep's throughput so far (runs queue behind the slots)
-                s = (time.monotonic() - t0) / (done + len(failed)) * left
-                eta = f", about {s / 60:.0f} min left" if s >= 90 else f", about {s:.0f} s left"
-            print(f"[{done + len(failed)}/{total}] {run.name}: {status}  ({done} done, "
-                  f"{min(left, slots)} running, {len(failed)} failed{eta})", file=stream,
-                  flush=True)
+    with progress_bar(progress, total=total, desc="sweep", unit="run") as bar:
+        bar.set_postfix_str(f"{min(total, slots)} running, 0 failed", refresh=False)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1, timeout=30.0)
+            if not ready:
+                bar.refresh()  # the elapsed time moves on while no run finishes
+            for f in ready:
+                run = futures[f]
+                try:
+                    ray.get(f)
+                    done += 1
+                    status = "done"
+                except Exception as e:  # the run's own error, reported; the sweep goes on
+                    failed.append(run.name)
+                    status = "FAILED: " + " ".join(
+                        str(getattr(e, "cause", e) or e).split())[-300:]
+                left = total - done - len(failed)
+                eta = ""
+                if left:  # from the sweep's throughput so far (runs queue behind the slots)
+                    s = (time.monotonic() - t0) / (done + len(failed)) * left
+                    eta = (f", about {s / 60:.0f} min left" if s >= 90
+                           else f", about {s:.0f} s left")
+                bar.set_postfix_str(f"{min(left, slots)} running, {len(failed)} failed",
+                                    refresh=False)
+                bar.update(1)
+                # tqdm.write: the bar is cleared and redrawn around the line where both share
+                # a terminal (stdout and stderr); the line itself is as print wrote it.
+                tqdm.write(f"[{done + len(failed)}/{total}] {run.name}: {status}  ({done} "
+                           f"done, {min(left, slots)} running, {len(failed)} failed{eta})",
+                           file=stream)
+                stream.flush()
     print(f"sweep: {done} runs done, {len(failed)} failed"
           + (f": {', '.join(failed)}" if failed else "")
           + f", {(time.monotonic() - t0) / 60:.1f} min", file=stream, flush=True)
