@@ -116,8 +116,7 @@ def test_every_topic_is_a_view_channel_and_every_value_a_plants():
     for p in paths:
         if p.startswith(prefix):
             name = p.removeprefix(prefix)
-            # A plant's own names, or an action component (u0, u1, ...: every plant has some).
-            assert name in known or re.fullmatch(r"u\d+", name), f"{p}: no plant has {name}"
+            assert name in known, f"{p}: no plant has {name}"
         elif p.startswith(f"{SERIES_TOPIC}."):
             assert p.removeprefix(f"{SERIES_TOPIC}.") in ("trial", "step", "plant_time"), p
         elif p.startswith(f"{CURVE_TOPIC}."):
