@@ -3,6 +3,7 @@
     python -m benchmarks.pipeline lockstep [--trials 20]
     python -m benchmarks.pipeline realtime [--seconds 60] [--hogs 2]
     python -m benchmarks.pipeline intensity [--trials 10]
+    python -m benchmarks.pipeline live [--seconds 60] [--reps 2] [--hogs 0] [--sched fifo]
 
 lockstep: plant steps per second of plant, explorer, learner and recorder together, for RAWC
 (one update per step: the bus's cost) and IRAWC (Table 7.4 intensity); plus MCAP bytes per step
@@ -17,6 +18,10 @@ sample updates done / owed per control step (Table 7.2 step 4's min(n1 #D, n_inf
 ``learner/stats``. Row "n_inf": the profile's n_inf = 1000 owed from the first step (n1 raised,
 so that a short run does not stay at small #D); row "unbounded": n1, n_inf so large that the
 internal loop works the whole period, so "done" is what one period's CPU buys.
+live: the realtime figures without and with the live view (``irl launch --live --web-port``)
+in alternating runs, off / on, ``--reps`` times (the host's minute weighs on both alike); while
+on, a Foxglove client subscribed to every channel and a browser page's event stream read
+everything the view sends, as a watching user's would.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import tempfile
 
 import numpy as np
 
-from irl.services.launcher import launch
+from irl.services.launcher import LiveOptions, launch
 from irl.services.recordings import iter_messages
 from irl.services.store import TRANSITIONS, store_dir_of
 from irl.services.transition_log import read_log
@@ -58,8 +63,8 @@ def lockstep(trials: int) -> None:
               "per transition")
 
 
-def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
-             spin_ms: float = 0.0) -> None:
+def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
+                  spin_ms: float = 0.0, live: LiveOptions | None = None) -> dict:
     tmp = tempfile.mkdtemp()
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
     cfg = build_config("cartpole-irawc", {
@@ -68,27 +73,137 @@ def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice
         "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
         "zenoh.base_port": free_port_block(), "zenoh.control_qos": qos, "control_sched": sched,
         "deadline_spin_ms": spin_ms})
+    watcher = _Watcher(live) if live is not None else None
     try:
-        res = launch(cfg, quiet=True)
+        res = launch(cfg, quiet=True, live=live)
     finally:
         load = os.getloadavg()
         for b in burners:
             b.kill()
             b.wait()
+        received = watcher.stop() if watcher is not None else None
     st = _states(res.recording)
     t = np.array([s.wall_time for s in st])
-    period = np.diff(t) * 1e3
-    dev = np.abs(period - 100.0)
+    dev = np.abs(np.diff(t) * 1e3 - 100.0)
     lat = np.array([s.action_latency for s in st if s.action_latency is not None]) * 1e3
-    faults = sum(s.fault for s in st)
-    print(f"{len(st)} states over {t[-1] - t[0]:.1f} s; deadline misses {st[-1].deadline_misses}; "
-          f"faults {faults}; {hogs} CPU hogs; control QoS {'on' if qos else 'off'}, {sched}, "
+    return {"states": len(st), "span": t[-1] - t[0], "misses": st[-1].deadline_misses,
+            "faults": sum(s.fault for s in st), "load": load, "dev": dev, "lat": lat,
+            "received": received}
+
+
+def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
+             spin_ms: float = 0.0) -> None:
+    r = _realtime_run(seconds, hogs, qos, sched, spin_ms)
+    dev, lat, load = r["dev"], r["lat"], r["load"]
+    print(f"{r['states']} states over {r['span']:.1f} s; deadline misses {r['misses']}; "
+          f"faults {r['faults']}; {hogs} CPU hogs; control QoS {'on' if qos else 'off'}, {sched}, "
           f"spin {spin_ms:g} ms; "
           f"load average at the end {load[0]:.1f} {load[1]:.1f}")
-    print(f"period: mean {period.mean():.4f} ms, |period - 100 ms| p50 {np.median(dev):.3f} "
+    print(f"period: |period - 100 ms| p50 {np.median(dev):.3f} "
           f"p99 {np.percentile(dev, 99):.3f} max {dev.max():.3f} ms")
     print(f"state -> action latency: p50 {np.median(lat):.2f} ms, p99 "
           f"{np.percentile(lat, 99):.2f} ms, max {lat.max():.2f} ms")
+
+
+class _Watcher:
+    """A user watching the live view: a Foxglove client subscribed to every channel and a
+    reader of the page's event stream, each in a thread, counting what they receive."""
+
+    def __init__(self, live: LiveOptions) -> None:
+        import threading
+
+        self.live, self.done = live, threading.Event()
+        self.frames = 0
+        self.events = 0
+        self.threads = [threading.Thread(target=self._foxglove, daemon=True),
+                        threading.Thread(target=self._page, daemon=True)]
+        for th in self.threads:
+            th.start()
+
+    def _foxglove(self) -> None:
+        import asyncio
+
+        asyncio.run(self._watch())
+
+    async def _watch(self) -> None:
+        import asyncio
+        import json
+
+        import websockets
+
+        while not self.done.is_set():
+            try:
+                ws = await websockets.connect(f"ws://{self.live.host}:{self.live.port}",
+                                              subprotocols=["foxglove.sdk.v1"])
+                break
+            except OSError:
+                await asyncio.sleep(0.2)
+        else:
+            return
+        async with ws:
+            subscribed = 0
+            while not self.done.is_set():
+                try:
+                    m = await asyncio.wait_for(ws.recv(), 0.5)
+                except TimeoutError:
+                    continue
+                except websockets.ConnectionClosed:
+                    return
+                if isinstance(m, bytes):
+                    self.frames += 1
+                elif (d := json.loads(m))["op"] == "advertise":
+                    subs = [{"id": subscribed + i, "channelId": c["id"]}
+                            for i, c in enumerate(d["channels"])]
+                    subscribed += len(subs)
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def _page(self) -> None:
+        import time
+        import urllib.request
+
+        url = f"http://{self.live.host}:{self.live.web_port}/events"
+        while not self.done.is_set():
+            try:
+                with urllib.request.urlopen(url, timeout=2) as r:
+                    for line in r:
+                        self.events += line.startswith(b"event:")
+                        if self.done.is_set():
+                            return
+            except OSError:
+                time.sleep(0.2)
+
+    def stop(self) -> tuple[int, int]:
+        self.done.set()
+        for th in self.threads:
+            th.join(timeout=3)
+        return self.frames, self.events
+
+
+def live(seconds: float, reps: int, hogs: int = 0, sched: str = "nice") -> None:
+    print(f"{'live view':<9} {'states':>6} {'misses':>6} {'latency p50':>11} {'p99':>6} "
+          f"{'max':>6} {'|period-100| p99':>16} {'max':>6} {'Foxglove frames':>15} "
+          f"{'page events':>11}  load")
+    runs: dict[bool, list[dict]] = {False: [], True: []}
+    for _ in range(reps):
+        for on in (False, True):
+            opts = None
+            if on:
+                base = free_port_block(2)
+                opts = LiveOptions(port=base, web_port=base + 1)
+            r = _realtime_run(seconds, hogs, sched=sched, live=opts)
+            runs[on].append(r)
+            lat, dev = r["lat"], r["dev"]
+            got = r["received"] or ("-", "-")
+            print(f"{'on' if on else 'off':<9} {r['states']:>6} {r['misses']:>6} "
+                  f"{np.median(lat):>8.2f} ms {np.percentile(lat, 99):>6.2f} {lat.max():>6.2f} "
+                  f"{np.percentile(dev, 99):>13.3f} ms {dev.max():>6.2f} {got[0]:>15} "
+                  f"{got[1]:>11}  {r['load'][0]:.1f}", flush=True)
+    for on in (False, True):
+        lat = np.concatenate([r["lat"] for r in runs[on]])
+        dev = np.concatenate([r["dev"] for r in runs[on]])
+        print(f"all, live view {'on ' if on else 'off'}: latency p50 {np.median(lat):.2f} ms, "
+              f"p99 {np.percentile(lat, 99):.2f} ms; |period - 100 ms| p99 "
+              f"{np.percentile(dev, 99):.3f} ms; misses {sum(r['misses'] for r in runs[on])}")
 
 
 def intensity(trials: int) -> None:
@@ -120,7 +235,8 @@ def intensity(trials: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("mode", choices=["lockstep", "realtime", "intensity"])
+    ap.add_argument("mode", choices=["lockstep", "realtime", "intensity", "live"])
+    ap.add_argument("--reps", type=int, default=2, help="live: off / on pairs")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside the run")
@@ -136,6 +252,8 @@ def main() -> None:
         lockstep(a.trials)
     elif a.mode == "intensity":
         intensity(a.trials)
+    elif a.mode == "live":
+        live(a.seconds, a.reps, a.hogs, a.sched)
     else:
         realtime(a.seconds, a.hogs, not a.no_qos, a.sched, a.spin)
 

@@ -144,13 +144,35 @@ def series_of(path: Path) -> list[bytes]:
         return [m.data for _s, c, m in recordings.raw_messages(f) if c.topic == SERIES_TOPIC]
 
 
+def without_views(src: Path, dst: Path) -> None:
+    """A copy of ``src`` with only the bus's channels: a recording as made before the views
+    (or with record.view off)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        r = make_reader(f)
+        w = Writer(g)
+        w.start()
+        ids: dict[int, int] = {}
+        for meta in r.iter_metadata():
+            w.add_metadata(meta.name, dict(meta.metadata))
+        for schema, ch, m in r.iter_messages(log_time_order=False):
+            if not ch.topic.startswith("irl/"):
+                continue
+            if ch.id not in ids:
+                sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                ids[ch.id] = w.register_channel(ch.topic, ch.message_encoding, sid)
+            w.add_message(ids[ch.id], log_time=m.log_time, data=m.data,
+                          publish_time=m.publish_time, sequence=m.sequence)
+        w.finish()
+
+
 @pytest.mark.slow
 def test_replay_scene_gives_an_older_recording_the_views_the_recorder_writes(live_run, tmp_path):
     path, run_id, _, _ = live_run
-    p = launch(tmp_path, run_id, "--set", "record.view=false")
-    _, err = p.communicate(timeout=120)
-    assert p.returncode == 0, err
     old = tmp_path / f"{run_id}.mcap"
+    without_views(path, old)
     assert SCENE_TOPIC not in recordings.load(old).channels
     r = subprocess.run([*IRL, "replay", "scene", str(old)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
@@ -158,7 +180,8 @@ def test_replay_scene_gives_an_older_recording_the_views_the_recorder_writes(liv
     assert r.stdout.strip().startswith(f"wrote {new}")
     rec = recordings.load(new)
     assert rec.counts[SCENE_TOPIC] == rec.counts[key(run_id, "plant/state")]
-    # the same seed in lockstep: the same states, so the same series as the live run recorded
+    assert rec.counts[CURVE_TOPIC] == len(rec.trials) == TRIALS
+    # derived from the same messages in the file's order: the series the recorder wrote
     assert series_of(new) == series_of(path)
     again = subprocess.run([*IRL, "replay", "scene", str(new), "-o", str(tmp_path / "x.mcap")],
                            capture_output=True, text=True)
