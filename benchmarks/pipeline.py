@@ -34,7 +34,8 @@ import tempfile
 
 import numpy as np
 
-from irl.services.launcher import LiveOptions, launch
+from irl.core.config import LiveConfig
+from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
 from irl.services.store import TRANSITIONS, store_dir_of
 from irl.services.transition_log import read_log
@@ -64,7 +65,8 @@ def lockstep(trials: int) -> None:
 
 
 def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
-                  spin_ms: float = 0.0, live: LiveOptions | None = None) -> dict:
+                  spin_ms: float = 0.0, live: LiveConfig | None = None,
+                  watched: bool = True) -> dict:
     tmp = tempfile.mkdtemp()
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
     cfg = build_config("cartpole-irawc", {
@@ -72,10 +74,12 @@ def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = 
         "stop.duration_s": seconds, "stop.trials": CLEAR, "stop.average": CLEAR,
         "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
         "zenoh.base_port": free_port_block(), "zenoh.control_qos": qos, "control_sched": sched,
-        "deadline_spin_ms": spin_ms})
-    watcher = _Watcher(live) if live is not None else None
+        "deadline_spin_ms": spin_ms,
+        **({} if live is None else {"live": live.model_dump()})})
+    # The watching user is a process of its own, as a Foxglove app or a browser would be.
+    watcher = _WatcherProcess(live) if live is not None and watched else None
     try:
-        res = launch(cfg, quiet=True, live=live)
+        res = launch(cfg, quiet=True)
     finally:
         load = os.getloadavg()
         for b in burners:
@@ -109,7 +113,7 @@ class _Watcher:
     """A user watching the live view: a Foxglove client subscribed to every channel and a
     reader of the page's event stream, each in a thread, counting what they receive."""
 
-    def __init__(self, live: LiveOptions) -> None:
+    def __init__(self, live: LiveConfig) -> None:
         import threading
 
         self.live, self.done = live, threading.Event()
@@ -179,7 +183,37 @@ class _Watcher:
         return self.frames, self.events
 
 
-def live(seconds: float, reps: int, hogs: int = 0, sched: str = "nice") -> None:
+class _WatcherProcess:
+    """``_Watcher`` in a child process (``benchmarks.pipeline watch``), stopped by SIGTERM;
+    returns its counts."""
+
+    def __init__(self, live: LiveConfig) -> None:
+        self.p = subprocess.Popen([sys.executable, "-m", "benchmarks.pipeline", "watch",
+                                   "--port", str(live.port), "--web-port", str(live.web_port)],
+                                  stdout=subprocess.PIPE, text=True)
+
+    def stop(self) -> tuple[int, int]:
+        self.p.terminate()
+        out, _ = self.p.communicate(timeout=10)
+        frames, events = out.split()
+        return int(frames), int(events)
+
+
+def watch(port: int, web_port: int) -> None:
+    """Watch the live view until SIGTERM, then print the frames and events received."""
+    import signal
+    import threading
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    w = _Watcher(LiveConfig(port=port, web_port=web_port))
+    while not stop.wait(0.2):
+        pass
+    print(*w.stop())
+
+
+def live(seconds: float, reps: int, hogs: int = 0, sched: str = "nice",
+         watched: bool = True) -> None:
     print(f"{'live view':<9} {'states':>6} {'misses':>6} {'latency p50':>11} {'p99':>6} "
           f"{'max':>6} {'|period-100| p99':>16} {'max':>6} {'Foxglove frames':>15} "
           f"{'page events':>11}  load")
@@ -189,8 +223,8 @@ def live(seconds: float, reps: int, hogs: int = 0, sched: str = "nice") -> None:
             opts = None
             if on:
                 base = free_port_block(2)
-                opts = LiveOptions(port=base, web_port=base + 1)
-            r = _realtime_run(seconds, hogs, sched=sched, live=opts)
+                opts = LiveConfig(enabled=True, port=base, web_port=base + 1)
+            r = _realtime_run(seconds, hogs, sched=sched, live=opts, watched=watched)
             runs[on].append(r)
             lat, dev = r["lat"], r["dev"]
             got = r["received"] or ("-", "-")
@@ -235,8 +269,12 @@ def intensity(trials: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("mode", choices=["lockstep", "realtime", "intensity", "live"])
+    ap.add_argument("mode", choices=["lockstep", "realtime", "intensity", "live", "watch"])
+    ap.add_argument("--port", type=int, help="watch: the live view's Foxglove port")
+    ap.add_argument("--web-port", type=int, help="watch: the live page's port")
     ap.add_argument("--reps", type=int, default=2, help="live: off / on pairs")
+    ap.add_argument("--unwatched", action="store_true",
+                    help="live: the view on, but no client watching it")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside the run")
@@ -252,8 +290,10 @@ def main() -> None:
         lockstep(a.trials)
     elif a.mode == "intensity":
         intensity(a.trials)
+    elif a.mode == "watch":
+        watch(a.port, a.web_port)
     elif a.mode == "live":
-        live(a.seconds, a.reps, a.hogs, a.sched)
+        live(a.seconds, a.reps, a.hogs, a.sched, not a.unwatched)
     else:
         realtime(a.seconds, a.hogs, not a.no_qos, a.sched, a.spin)
 

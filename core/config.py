@@ -455,6 +455,18 @@ class RecordConfig(_Strict):
     )
 
 
+class LiveConfig(_Strict):
+    """The live view (``irl launch --live``, ``services/live.py``), served by the recorder from
+    the messages it records: a Foxglove WebSocket server on ``port`` and, with ``web_port``, the
+    browser page. Loopback by default: the protocol has no authentication and the run's
+    messages carry its config and weights."""
+
+    enabled: bool = False
+    host: str = "127.0.0.1"
+    port: int = Field(8765, ge=0, le=65535, description="Foxglove WebSocket (8765: its default)")
+    web_port: int | None = Field(None, ge=0, le=65535, description="the page; None: no page")
+
+
 class SuperviseConfig(_Strict):
     """The launcher's supervisor (``irl launch``): a service that dies (non-zero exit, killed)
     is started again, at most ``max_restarts`` times per process within any ``window_s``;
@@ -493,6 +505,7 @@ class RunConfig(_Strict):
     recordings_dir: str = "recordings"
     persist: PersistConfig = PersistConfig()
     record: RecordConfig = RecordConfig()
+    live: LiveConfig = LiveConfig()
     action_guard_ms: float = Field(
         2.0, ge=0, description="realtime: an action later than the next deadline minus this misses"
     )

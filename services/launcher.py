@@ -22,9 +22,8 @@ event, and its disappearance ends the run as our own plant's exit does. Nothing 
 is not ours). Once the run's stop condition holds on its trial events, it has
 ``EXTERNAL_STOP_GRACE_S`` to leave before the others are stopped anyway.
 
-Live view (``irl launch --live``, ``services/live.py``): the launcher's own session subscribes
-to every topic of the run before the first process starts, and a thread of the launcher serves
-it to Foxglove (and with ``web_port`` to the browser page); no service of the run knows.
+Live view (``irl launch --live``: ``live.enabled``): the recorder serves it (``services/live.py``)
+from what it records; the launcher only checks its ports are free before anything starts.
 """
 
 from __future__ import annotations
@@ -240,24 +239,17 @@ class ExternalPlant:
         return True
 
 
-@dataclass(frozen=True)
-class LiveOptions:
-    """Where the live view listens: Foxglove's WebSocket on ``port``, the page on
-    ``web_port`` (None: no page)."""
-
-    host: str = "127.0.0.1"
-    port: int = 8765
-    web_port: int | None = None
-
-
 def launch(cfg: RunConfig, *, quiet: bool = False, external_plant: bool = False,
-           plant_timeout: float | None = None, live: LiveOptions | None = None) -> LaunchResult:
+           plant_timeout: float | None = None) -> LaunchResult:
     """Run ``cfg`` to its end; with ``external_plant`` every process but the plant, waiting
-    ``plant_timeout`` seconds at most (None: until interrupted) for a plant of its own; with
-    ``live`` the live view served while it runs."""
+    ``plant_timeout`` seconds at most (None: until interrupted) for a plant of its own."""
     # A missing or bad Zenoh config file stops us before any process; an external plant's
     # Zenoh config is its own business.
     check_zenoh_configs(cfg, [p for p in PROCESSES if not (external_plant and p == "plant")])
+    if cfg.live.enabled:
+        from irl.services.live import check_ports
+
+        check_ports(cfg.live.host, cfg.live.port, cfg.live.web_port)
     rec_dir = Path(cfg.recordings_dir)
     rec_dir.mkdir(parents=True, exist_ok=True)
     from irl.services.store import reset
@@ -277,12 +269,15 @@ def launch(cfg: RunConfig, *, quiet: bool = False, external_plant: bool = False,
     if not quiet:
         print(f"run {cfg.run_id}: {cfg.plant.name} / {cfg.algorithm.name} / {cfg.clock}, "
               f"seed {cfg.seed}; logs in {log_path}", flush=True)
-    viewer: _Viewer | None = None
+    if cfg.live.enabled and not quiet:
+        lc = cfg.live
+        print(f"live view: Foxglove on ws://{lc.host}:{lc.port} (layout "
+              "deploy/foxglove/irl.json)"
+              + (f", the page on http://{lc.host}:{lc.web_port}/" if lc.web_port else ""),
+              flush=True)
     sup = None
     plant: ExternalPlant | None = None
     try:
-        if live is not None:  # before any process: the view sees the run from its start
-            viewer = _start_live(cfg, bus, live, quiet)
         with open(log_path, "ab") as log:
 
             def note(line: str) -> None:
@@ -329,8 +324,6 @@ def launch(cfg: RunConfig, *, quiet: bool = False, external_plant: bool = False,
             if name == "plant" and (name in procs or (plant is not None and plant.left)):
                 _wait_quiet(progress, trials, stats, cfg.run_id)
         _pump(progress, trials, stats, cfg.run_id, timeout=0)
-        if viewer is not None:
-            viewer.close()
         bus.close()
         signal.signal(signal.SIGINT, signal.default_int_handler)
     failed = {n: c for n, c in codes.items() if c not in (0, None)}
@@ -341,27 +334,6 @@ def launch(cfg: RunConfig, *, quiet: bool = False, external_plant: bool = False,
         print(f"recording {path}", flush=True)
     return LaunchResult(path, len(progress.rewards), codes, interrupted,
                         sup.events if sup else [])
-
-
-class _Viewer:
-    """The live view and the thread that feeds it from the bus."""
-
-    def __init__(self, view, feed) -> None:
-        self.view, self.feed = view, feed
-
-    def close(self) -> None:
-        self.feed.close()
-        self.view.close()
-
-
-def _start_live(cfg: RunConfig, bus: Bus, live: LiveOptions, quiet: bool) -> _Viewer:
-    from irl.services.live import BusFeed, LiveView
-
-    view = LiveView(cfg, live.host, live.port, live.web_port)
-    if not quiet:
-        print(f"live view: Foxglove on {view.url} (layout deploy/foxglove/irl.json)"
-              + (f", the page on {view.web.url}" if view.web is not None else ""), flush=True)
-    return _Viewer(view, BusFeed(cfg, bus, view))
 
 
 def _pump(progress: Progress, trials, stats, run_id: str, timeout: float) -> None:

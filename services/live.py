@@ -4,38 +4,89 @@ its model's JSON Schema, and the views' channels (``services/view.py``: the plan
 its plot-ready values, the learning curve); with a web port also the zero-install browser page
 (``services/webview.py``).
 
-``LiveView`` is fed (key, bytes, decoded message) by whoever has them: the launcher's thread
-below from the bus, the replay tool from the file. The server is Rust underneath: ``log``
-copies the bytes into each subscribed client's queue (1 024 messages, the oldest dropped for a
-slow client) and returns, so a viewer never holds up a run. The scene is built only while a
-client is subscribed to it.
+``LiveView`` is fed (key, bytes, decoded message) by whoever has them: in a run the recorder,
+which receives, decodes and derives the views of every message anyway (``live`` in the run's
+config), and the replay tool from the file. The server is Rust underneath: ``log`` copies the
+bytes into each subscribed client's queue (1 024 messages, the oldest dropped for a slow
+client) and returns, so a viewer never holds up a run.
 
 Listens on loopback by default: the run's messages carry its config and weights, and Foxglove's
 protocol has no authentication. ``--live-host 0.0.0.0`` is the user's explicit choice.
+
+Why the recorder: a first version subscribed the launcher to every topic and fed the view from
+there. One more subscriber of the states and actions, decoding them in one more process at the
+instant the explorer must answer, added 1.2-2 ms to the median state -> action latency under the
+default (nice) scheduling, watched or not (docs/benchmarks.md, "The live view"). Every thread of
+the view (the Foxglove server's own, the page's) runs at ``VIEW_NICE``, below the recorder.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import os
+import socket
 import threading
-import time
 
 import foxglove
 from pydantic import BaseModel
 
 from irl.core.config import RunConfig
-from irl.messages import TOPICS, CurvePoint, PlantState, key, topic_of
-from irl.services.bus import Bus
+from irl.messages import TOPICS, CurvePoint, PlantState, key
 from irl.services.view import CURVE_TOPIC, VIEW_CHANNELS, RunView
 
 log = logging.getLogger(__name__)
 
 DEFAULT_PORT = 8765  # Foxglove's own default for a WebSocket connection
+VIEW_NICE = 10  # the view's threads: below the launcher (0) and far below control (-10)
+
+
+def lower_this_thread() -> None:
+    """This thread at ``VIEW_NICE`` (on Linux nice is per thread, and a thread inherits its
+    creator's: the threads the view starts from here are low too)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), VIEW_NICE)
+
+
+def start_low(make):
+    """``make()`` called in a thread of its own at ``VIEW_NICE``, so that every thread it starts
+    (the Foxglove server's runtime, the page's server) is low as well; its result, or its
+    exception raised here."""
+    out: list = []
+
+    def call() -> None:
+        lower_this_thread()
+        try:
+            out.append(make())
+        except BaseException as e:  # handed to the caller below
+            out.append(e)
+
+    t = threading.Thread(target=call, name="live-view-start")
+    t.start()
+    t.join()
+    if isinstance(out[0], BaseException):
+        raise out[0]
+    return out[0]
 
 
 class LiveViewError(RuntimeError):
     """The live view cannot serve (a port in use): one line, before any process starts."""
+
+
+def check_ports(host: str, port: int, web_port: int | None) -> None:
+    """The view's ports are free on ``host``, or a one-line LiveViewError naming the flag:
+    checked by the launcher before any process starts (the recorder, which serves the view,
+    would otherwise fail alone, its reason in the run's log)."""
+    for p, flag in ((port, "--live-port"), (web_port, "--web-port")):
+        if p is None or p == 0:
+            continue
+        with socket.socket() as s:
+            try:
+                s.bind((host, p))
+            except OSError as e:
+                raise LiveViewError(f"live view: cannot listen on {host}:{p} ({flag}): "
+                                    f"{e.strerror or e}") from None
 
 
 class LiveView:
@@ -80,19 +131,15 @@ class LiveView:
     def url(self) -> str:
         return f"ws://{self.host}:{self.port}"
 
-    def feed(self, key_expr: str, payload: bytes, msg: BaseModel, log_ns: int) -> None:
+    def feed(self, key_expr: str, payload: bytes, msg: BaseModel, log_ns: int,
+             views: list[tuple[str, bytes]] | None = None) -> None:
         """One message of the run: on its channel as it travelled, then what the views make
-        of it (each view channel only if someone watches it; the curve always, it is cheap
-        and the page keeps its history)."""
+        of it: ``views`` if the caller derived them already (the recorder), else our own."""
         ch = self.channels.get(key_expr)
         if ch is None:
             return
         ch.log(payload, log_time=log_ns)
-        watched = any(self.channels[vc.topic].has_sinks() for vc in VIEW_CHANNELS)
-        if not (watched or self.web is not None):
-            self.view.feed(msg, log_ns)  # keeps the curve and the last action current
-            return
-        for topic, data in self.view.feed(msg, log_ns):
+        for topic, data in self.view.feed(msg, log_ns) if views is None else views:
             self.channels[topic].log(data, log_time=log_ns)
             if self.web is not None and topic == CURVE_TOPIC:
                 self.web.point(CurvePoint.model_validate_json(data))
@@ -103,33 +150,3 @@ class LiveView:
         if self.web is not None:
             self.web.close()
         self.server.stop()
-
-
-class BusFeed:
-    """A thread that feeds a LiveView from the run's bus (every topic), decoding and
-    validating as every subscriber does; the Zenoh callback only enqueues."""
-
-    def __init__(self, cfg: RunConfig, bus: Bus, live: LiveView) -> None:
-        self.cfg, self.live = cfg, live
-        self.inbox = bus.subscribe("**")
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, name="live-view", daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            item = self.inbox.get_raw(timeout=0.1)
-            if item is None:
-                continue
-            k, payload = item
-            t = topic_of(k)
-            msg = self.inbox.decode(payload, t.model, self.cfg.run_id) if t else None
-            if msg is not None:
-                try:
-                    self.live.feed(k, payload, msg, time.time_ns())
-                except Exception:  # a view's failure must not end the run it watches
-                    log.exception("live view: could not show a message on %s", k)
-
-    def close(self) -> None:
-        self._stop.set()
-        self.thread.join(timeout=2)

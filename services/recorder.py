@@ -12,6 +12,10 @@ With ``record.view`` (the default) the file also holds the views' channels (``/s
 ``/plant/series``, ``/learning_curve``; ``services/view.py``), derived here from the states,
 actions and trial ends as they are recorded, so Foxglove plays the file back as the live view
 shows the run.
+
+With ``live.enabled`` (``irl launch --live``) the recorder also serves the live view
+(``services/live.py``) from what it records: no other process subscribes to the control path's
+topics for it.
 """
 
 from __future__ import annotations
@@ -96,11 +100,15 @@ class McapRecording:
         if time.monotonic() - self.last_flush >= FLUSH_PERIOD_S:
             self.flush()
 
-    def write_view(self, msg, publish_ns: int) -> None:
-        """The view channels' messages that ``msg`` gives, stamped as ``msg`` travelled."""
-        if self.view is not None:
-            for topic, data in self.view.feed(msg, publish_ns):
-                self.write(topic, data, publish_ns)
+    def write_view(self, msg, publish_ns: int) -> list[tuple[str, bytes]] | None:
+        """The view channels' messages that ``msg`` gives, stamped as ``msg`` travelled, and
+        returned (for the live view); None without ``record.view``."""
+        if self.view is None:
+            return None
+        out = self.view.feed(msg, publish_ns)
+        for topic, data in out:
+            self.write(topic, data, publish_ns)
+        return out
 
     def flush(self) -> None:
         self.w.flush()
@@ -149,6 +157,12 @@ def run(cfg: RunConfig) -> None:
     path = segment_path(cfg)
     rec = McapRecording(path, cfg)
     weights = WeightsFilter(cfg)
+    live = None
+    if cfg.live.enabled:
+        from irl.services.live import LiveView, start_low
+
+        lc = cfg.live
+        live = start_low(lambda: LiveView(cfg, lc.host, lc.port, lc.web_port))
     seeds = derive_seeds(cfg.seed)
     rec.w.add_metadata("run", {"config": cfg.model_dump_json(), "seeds": json.dumps(seeds),
                                "versions": json.dumps(versions())})
@@ -172,7 +186,9 @@ def run(cfg: RunConfig) -> None:
                     publish_ns = int(msg.wall_time * 1e9)
                     if weights.keep(k, payload, msg, publish_ns):
                         rec.write(k, payload, publish_ns)
-                    rec.write_view(msg, publish_ns)
+                    views = rec.write_view(msg, publish_ns)
+                    if live is not None:
+                        live.feed(k, payload, msg, publish_ns, views)
                     last_valid = time.monotonic()
             if rec.count and time.monotonic() - rec.last_flush >= FLUSH_PERIOD_S:
                 rec.flush()
@@ -188,5 +204,7 @@ def run(cfg: RunConfig) -> None:
     finally:
         weights.finish(rec)
         rec.finish()
+        if live is not None:
+            live.close()
         bus.close()
         log.info("wrote %d messages to %s", rec.count, path)

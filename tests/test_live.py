@@ -45,7 +45,7 @@ def launch(tmp: Path, run_id: str, *extra: str) -> subprocess.Popen:
     return p
 
 
-async def watch(port: int, run_id: str, want: set[str], n: int, timeout: float = 60.0):
+async def watch(port: int, run_id: str, want: set[str], n: int, timeout: float = 90.0):
     """Connect (retrying while the launch starts), subscribe to ``want``, and return the
     advertised channels and the (log time, payload) frames per topic, at least ``n`` of the
     scene and state each (or what came by the end of the run)."""
@@ -71,8 +71,12 @@ async def watch(port: int, run_id: str, want: set[str], n: int, timeout: float =
             {"id": i, "channelId": channels[t]["id"]} for i, t in subs.items()]}))
         state = key(run_id, "plant/state")
         while min(len(frames[SCENE_TOPIC]), len(frames[state])) < n:
+            # The plant steps once every process is up: under load that takes a while after
+            # the view (the recorder's) is up; once stepping, messages come every millisecond.
+            got = sum(map(len, frames.values()))
+            wait = 10 if got else max(10.0, deadline - time.monotonic())
             try:
-                m = await asyncio.wait_for(ws.recv(), 10)
+                m = await asyncio.wait_for(ws.recv(), wait)
             except (TimeoutError, websockets.ConnectionClosed):
                 break
             if isinstance(m, bytes) and m[0] == 0x01:

@@ -59,12 +59,20 @@ def _add_live_args(p: argparse.ArgumentParser) -> None:
                         "its config and weights, to the network without authentication)")
 
 
-def _live_options(a: argparse.Namespace):
+def _live_options(a: argparse.Namespace) -> dict:
+    """The live view's config fields (``live.*``) the flags ask for; none without them."""
     if not (a.live or a.web_port is not None):
-        return None
-    from irl.services.launcher import LiveOptions
+        return {}
+    return {"live.enabled": True, "live.host": a.live_host, "live.port": a.live_port,
+            "live.web_port": a.web_port}
 
-    return LiveOptions(a.live_host, a.live_port, a.web_port)
+
+def _live_config(a: argparse.Namespace):
+    """``irl replay publish``'s live view, from the same flags (None without them)."""
+    from irl.core.config import LiveConfig
+
+    o = _live_options(a)
+    return LiveConfig(**{k.removeprefix("live."): v for k, v in o.items()}) if o else None
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -196,7 +204,7 @@ def _launch(a: argparse.Namespace) -> None:
         raise ConfigError("--plant-timeout is for --external-plant (our own plant needs none)")
     from irl.services.launcher import launch
 
-    o = _run_overrides(a)
+    o = _run_overrides(a) | _live_options(a)
     if a.resume:  # a new run continuing a recording: its config, with the flags applied
         from irl.services.restore import check_resumable, recording_config
 
@@ -210,7 +218,7 @@ def _launch(a: argparse.Namespace) -> None:
             f"{build_config(a.profile, o).run_id}-{time.strftime('%Y%m%d-%H%M%S')}"
         cfg = build_config(a.profile, o)
     res = launch(cfg, quiet=a.quiet, external_plant=a.external_plant,
-                 plant_timeout=a.plant_timeout, live=_live_options(a))
+                 plant_timeout=a.plant_timeout)
     if res.recording.exists():
         from irl.services import recordings
         from irl.tools import plots
@@ -289,7 +297,7 @@ def _replay(a: argparse.Namespace) -> None:
     elif a.replay_cmd == "publish":
         replay.publish(a.file, speed=a.speed, run_id=a.run_id, base_port=a.base_port,
                        wait_for=a.wait_for, topics=set(a.topics) if a.topics else None,
-                       live=_live_options(a))
+                       live=_live_config(a))
     else:
         print(plots.plot_recording(recordings.check_recording(a.file), a.out))
 

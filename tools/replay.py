@@ -230,7 +230,7 @@ def publish(path: str | Path, *, speed: float = 1.0, run_id: str | None = None,
     """Publish a recording's messages under ``irl/<run_id>/...`` (the header's run_id
     rewritten), with the recorded inter-message timing (``log_time``, the recorder's receipt
     time) divided by ``speed``; 0 = as fast as possible. Takes the launcher's slot of the
-    embedded peer mesh (port base + 4). With ``live`` (``LiveOptions``) the same messages go
+    embedded peer mesh (port base + 4). With ``live`` (a ``LiveConfig``) the same messages go
     to the live view as they are published. Returns the count published."""
 
     path = Path(path)
@@ -251,9 +251,9 @@ def publish(path: str | Path, *, speed: float = 1.0, run_id: str | None = None,
     bus = Bus(new, "launcher")
     viewer = None
     if live is not None:
-        from irl.services.live import LiveView
+        from irl.services.live import LiveView, start_low
 
-        viewer = LiveView(new, live.host, live.port, live.web_port)
+        viewer = start_low(lambda: LiveView(new, live.host, live.port, live.web_port))
         print(f"live view: Foxglove on {viewer.url}"
               + (f", the page on {viewer.web.url}" if viewer.web is not None else ""),
               file=out, flush=True)
