@@ -193,16 +193,18 @@ def test_replay_scene_gives_an_older_recording_the_views_the_recorder_writes(liv
     assert again.stderr.strip() == f"irl: error: {new} has the view channels already"
 
 
-def test_a_live_port_in_use_is_one_line_and_nothing_is_started(tmp_path):
+@pytest.mark.parametrize("flag", ["--live-port", "--web-port"])
+def test_a_view_port_in_use_is_one_line_naming_it_and_nothing_is_started(tmp_path, flag):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        base = free_port_block(5)
-        r = subprocess.run([*IRL, "launch", "--live", "--live-port", str(port), "--base-port",
-                            str(base), "--recordings", str(tmp_path), "--trials", "1"],
-                           capture_output=True, text=True, timeout=60)
+        base = free_port_block(6)  # the bus's five, then the other view port
+        other = "--web-port" if flag == "--live-port" else "--live-port"
+        r = subprocess.run([*IRL, "launch", "--live", flag, str(port), other, str(base + 5),
+                            "--base-port", str(base), "--recordings", str(tmp_path),
+                            "--trials", "1"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 1
-    (line,) = r.stderr.strip().splitlines()
-    assert line.startswith(f"irl: error: live view: cannot listen on 127.0.0.1:{port}")
+    assert r.stderr.strip() == (f"irl: error: live view: cannot listen on 127.0.0.1:{port} "
+                                f"({flag}): Address already in use")
     assert not list(tmp_path.glob("*.mcap"))  # no recorder was started

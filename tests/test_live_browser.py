@@ -665,24 +665,6 @@ def test_the_page_draws_a_lockstep_run_live(tmp_path):
     assert (tmp_path / "web-run.mcap").exists()
 
 
-def test_a_web_port_in_use_is_one_line_naming_it(tmp_path):
-    from tests.conftest import free_port_block
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        s.listen()
-        port = s.getsockname()[1]
-        base = free_port_block(6)
-        r = subprocess.run([*IRL, "launch", "--web-port", str(port), "--live-port",
-                            str(base + 5), "--base-port", str(base), "--recordings",
-                            str(tmp_path), "--trials", "1"],
-                           capture_output=True, text=True, timeout=60)
-    assert r.returncode != 0
-    (line,) = r.stderr.strip().splitlines()
-    assert f":{port}" in line and "--web-port" in line
-    assert not list(tmp_path.glob("*.mcap"))  # nothing was started
-
-
 @pytest.mark.parametrize(("profile", "x", "names"), [
     ("lift-irawc", [0.4, -0.7, 1.9, 0.0, 0.0, 0.0], ("CART", "LOAD")),
     ("mimo-irawc", [0.6, -1.3, 0.2, 1.1, -0.5], ("CART", "BOUND")),
