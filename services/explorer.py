@@ -16,6 +16,7 @@ rebuilt one at what it rebuilt); in lockstep the count of transitions it is owed
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -23,11 +24,17 @@ import numpy as np
 from irl.core.config import RunConfig
 from irl.core.plants import build_plant
 from irl.core.policy import Decision, make_policy
-from irl.core.seeding import derive_seeds
+from irl.core.seeding import explorer_seed
 from irl.core.transitions import TransitionBuilder
 from irl.messages import PlantState, PolicyWeights
 from irl.services.bus import Bus, Inbox, Liveness
-from irl.services.process import GcPauses, StopFlag, raise_priority, setup_logging
+from irl.services.process import (
+    RESTARTS_ENV,
+    GcPauses,
+    StopFlag,
+    raise_priority,
+    setup_logging,
+)
 
 
 def run(cfg: RunConfig) -> None:
@@ -64,7 +71,12 @@ class Explorer:
         self.plant = build_plant(cfg)
         self.policy = make_policy(cfg, self.plant)
         self.build = TransitionBuilder(cfg, self.plant)
-        self.rng = np.random.default_rng(derive_seeds(cfg.seed)["explorer"])
+        # A restarted explorer (the supervisor says which restart) draws a fresh stream.
+        self.restarts = int(os.environ.get(RESTARTS_ENV, "0"))
+        self.rng = np.random.default_rng(explorer_seed(cfg.seed, self.restarts))
+        if self.restarts:
+            log.info("restart %d: a fresh random stream (seed %d, restart %d)", self.restarts,
+                     cfg.seed, self.restarts)
         self.version = -1  # of the weights acted with
         self.sent = 0  # transitions published
         self.new_learner = False  # the learner's token went: adopt the next weights, any version

@@ -28,6 +28,7 @@ from what it records; the launcher only checks its ports are free before anythin
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -40,6 +41,7 @@ from irl.core.config import RunConfig
 from irl.core.metrics import step_weighted_curve
 from irl.messages import PROCESSES, SERVICES, LearnerStats, ProcessEvent, TrialEvent, alive_key
 from irl.services.bus import Bus, Liveness, check_zenoh_configs, zenoh_config_source
+from irl.services.process import RESTARTS_ENV
 from irl.services.recorder import recording_path
 
 ORDER = SERVICES  # start order: recorder first, so that nothing goes unrecorded
@@ -57,10 +59,13 @@ class LaunchResult:
     process_events: list[ProcessEvent]
 
 
-def _spawn(name: str, config_path: Path, log) -> subprocess.Popen:
+def _spawn(name: str, config_path: Path, log, restarts: int = 0) -> subprocess.Popen:
+    """A service of the run; ``restarts``: the how-manieth restart of it this is (0: its first
+    start), told to it through ``RESTARTS_ENV``."""
     return subprocess.Popen(
         [sys.executable, "-m", "irl.services", name, "--config", str(config_path)],
         stdout=log, stderr=log, stdin=subprocess.DEVNULL, start_new_session=True,
+        env=os.environ | {RESTARTS_ENV: str(restarts)},
     )
 
 
@@ -167,7 +172,7 @@ class Supervisor:
                 raise RuntimeError(f"{name} exited with {code}; gave up after "
                                    f"{sup.max_restarts} restarts within {sup.window_s:g} s")
             times.append(now)
-            procs[name] = self.spawn(name)
+            procs[name] = self.spawn(name, len(times))
             self.spawned[name] = time.monotonic()
             self.pending[name] = (died, self.spawned[name])
         for name, (died, spawned) in list(self.pending.items()):
@@ -286,7 +291,8 @@ def launch(cfg: RunConfig, *, quiet: bool = False, external_plant: bool = False,
                 if not quiet:
                     print(line, flush=True)
 
-            sup = Supervisor(cfg, bus, progress, lambda n: _spawn(n, config_path, log), log,
+            sup = Supervisor(cfg, bus, progress,
+                             lambda n, restarts=0: _spawn(n, config_path, log, restarts), log,
                              quiet)
             procs["recorder"] = _spawn("recorder", config_path, log)
             if not bus.wait_alive(["recorder"], timeout=30):

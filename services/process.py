@@ -14,6 +14,10 @@ from pydantic import ValidationError
 
 from irl.core.config import ConfigError, RunConfig, error_line
 
+# The supervisor tells a process it restarts which restart it is (1, 2, ...): the explorer
+# derives a fresh random stream from it (irl.core.seeding.explorer_seed).
+RESTARTS_ENV = "IRL_RESTART_COUNT"
+
 
 class StopFlag:
     """Set by SIGINT/SIGTERM, or when the process that started us is gone (so a service never

@@ -177,6 +177,12 @@ def test_explorer_killed_plant_falls_back_and_resumes(tmp_path):
     assert len(starts) == 1 and starts[0].wall_time > ends[0].wall_time
     new_actions = [a for a in actions if a.wall_time > t_kill]
     assert len(new_actions) >= 30 and new_actions[0].seq == 0  # the new explorer's
+    # ... drawn from a fresh random stream (seed and restart count), not the first one again:
+    # the exploration noise u - theta of its first actions is not the run's first actions'.
+    assert ev[1].restart_count == 1
+    first = sorted(actions, key=lambda a: a.wall_time)[:20]
+    assert [a.u[0] - a.theta[0] for a in new_actions[:20]] != \
+        [a.u[0] - a.theta[0] for a in first]
     resumed = [s for s in states if s.trial > f.trial]
     assert resumed and not any(s.action_missed for s in resumed)
     # No state is published while the plant is parked; the only miss is the fault's period.
