@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import logging
 import os
 import socket
 import threading
@@ -36,10 +35,8 @@ from irl.core.config import RunConfig
 from irl.messages import TOPICS, CurvePoint, PlantState, key
 from irl.services.view import CURVE_TOPIC, VIEW_CHANNELS, RunView
 
-log = logging.getLogger(__name__)
-
 DEFAULT_PORT = 8765  # Foxglove's own default for a WebSocket connection
-VIEW_NICE = 10  # the view's threads: below the launcher (0) and far below control (-10)
+VIEW_NICE = 10  # the view's threads: below the recorder (-5 in realtime) and control (-10)
 
 
 def lower_this_thread() -> None:
