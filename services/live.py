@@ -136,7 +136,12 @@ class LiveView:
         if ch is None:
             return
         ch.log(payload, log_time=log_ns)
-        for topic, data in self.view.feed(msg, log_ns) if views is None else views:
+        if views is None:
+            try:
+                views = self.view.feed(msg, log_ns)
+            except (IndexError, TypeError, ValueError):  # a wrong-shape state: not drawn
+                views = []
+        for topic, data in views:
             self.channels[topic].log(data, log_time=log_ns)
             if self.web is not None and topic == CURVE_TOPIC:
                 self.web.point(CurvePoint.model_validate_json(data))

@@ -105,7 +105,12 @@ class McapRecording:
         returned (for the live view); None without ``record.view``."""
         if self.view is None:
             return None
-        out = self.view.feed(msg, publish_ns)
+        try:
+            out = self.view.feed(msg, publish_ns)
+        except (IndexError, TypeError, ValueError):
+            # A message valid by its schema that no view can draw (a foreign publisher's
+            # wrong-shape state): recorded as it came, not drawn; it must not end the run.
+            return []
         for topic, data in out:
             self.write(topic, data, publish_ns)
         return out
