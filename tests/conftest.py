@@ -1,6 +1,9 @@
 from __future__ import annotations
 
+import fcntl
+import os
 import socket
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -54,3 +57,30 @@ def lockstep_recording(tmp_path_factory):
     cfg = launch_config(tmp, "lock1", **{"stop.trials": 6, "seed": 7})
     res = launch(cfg, quiet=True)
     return cfg, res
+
+
+_LOCKS = Path(tempfile.gettempdir()) / f"irl-tests-{os.getuid()}"
+
+
+@pytest.fixture(autouse=True)
+def _wall_clock_tests_run_alone(request):
+    """Under pytest-xdist (the README runs ``-n 2``), a ``realtime`` test runs with no other
+    test beside it, so its deadlines meet an otherwise idle machine as in a serial run.
+
+    A readers-writer lock over two files: every test holds ``main`` shared, a realtime test
+    holds it exclusive. A realtime test first takes ``gate`` exclusive, which every other test
+    must pass (shared, at once released) to start, so the other worker cannot keep ``main``
+    busy test after test while the realtime one waits. flock locks go with their process: a
+    killed worker leaves none behind. Without xdist it costs two uncontended flocks."""
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        yield
+        return
+    alone = request.node.get_closest_marker("realtime") is not None
+    kind = fcntl.LOCK_EX if alone else fcntl.LOCK_SH
+    _LOCKS.mkdir(exist_ok=True)
+    with open(_LOCKS / "gate", "a") as gate, open(_LOCKS / "main", "a") as main:
+        fcntl.flock(gate, kind)
+        fcntl.flock(main, kind)
+        if not alone:
+            fcntl.flock(gate, fcntl.LOCK_UN)
+        yield

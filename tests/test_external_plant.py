@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from irl.core.config import RunConfig
 from irl.services.launcher import launch
 from tests.conftest import free_port_block, launch_config
@@ -70,6 +72,7 @@ def test_an_external_plant_runs_lockstep_trials_through_irl_launch(tmp_path) -> 
     assert not any(s.action_missed or s.fault for s in msgs["plant/state"])
 
 
+@pytest.mark.realtime
 def test_an_external_plant_runs_realtime_trials(tmp_path) -> None:
     """At a 0.1 s period on a busy machine: timing is not asserted, only that the plant kept
     the protocol's books (misses counted and marked, the run ended by it)."""

@@ -142,6 +142,7 @@ def test_irl_results_reads_a_gym_run_in_its_own_control_period(tmp_path) -> None
         report([str(tmp_path)], None)
 
 
+@pytest.mark.realtime
 def test_a_gym_plant_runs_in_realtime_at_its_own_period(tmp_path) -> None:
     cfg = launch_config(tmp_path, "gymrt", profile="gym-pendulum-irawc",
                         **{"clock": "realtime", "stop.trials": 2,
