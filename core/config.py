@@ -112,6 +112,29 @@ _DIST_PARAMS: dict[str, tuple[str, ...]] = {
 }
 
 
+class VarianceAnneal(_Strict):
+    """An exploration variance that shrinks as the policy's recent quality grows (issue 14,
+    not in the thesis): C = ``variance`` while the step-weighted average reward of the last
+    ``window`` trials is at most ``from_average``, C = ``final`` from ``to_average`` on, and
+    geometric in between (core/exploration.py). Set at each trial's start, by the explorer and
+    the learner alike from the transitions they share."""
+
+    final: PositiveFloat = Field(description="the variance once the average reaches to_average")
+    from_average: float = Field(description="the average up to which C stays the initial")
+    to_average: float = Field(description="the average from which C is final")
+    window: int = Field(10, ge=1, description="trials in the average (SPEC-NOTES 14's 10)")
+    keep_step: bool = Field(
+        True, description="scale beta^theta by C / C_0, so the actor's step in theta stays: "
+        "d ln phi / d theta = C^-1 (u - theta) grows as C shrinks")
+
+    @model_validator(mode="after")
+    def _check(self) -> VarianceAnneal:
+        if not self.from_average < self.to_average:
+            raise ValueError(f"anneal: need from_average < to_average, got "
+                             f"{self.from_average}, {self.to_average}")
+        return self
+
+
 class DistributionConfig(_Strict):
     """phi of section 3.3; each kind takes only its own parameters (``params``)."""
 
@@ -128,6 +151,8 @@ class DistributionConfig(_Strict):
     )
     low: int | None = Field(None, description="ordered: n of U = {n, ..., N} (3.3.4)")
     high: int | None = Field(None, description="ordered: N of U = {n, ..., N} (3.3.4)")
+    anneal: VarianceAnneal | None = Field(
+        None, description="normal, one variance: shrink it as the average reward grows")
 
     @model_validator(mode="after")
     def _check(self) -> DistributionConfig:
@@ -142,6 +167,8 @@ class DistributionConfig(_Strict):
             raise ValueError(f"{stray} are not parameters of kind {self.kind!r} (it takes {need})")
         if missing := [p for p in need if getattr(self, p) is None]:
             raise ValueError(f"kind {self.kind!r} requires {missing}")
+        if self.anneal is not None and (self.kind != "normal" or isinstance(self.variance, list)):
+            raise ValueError("anneal takes kind 'normal' with one variance")
         if self.kind == "ordered":
             if isinstance(self.sigma, list):
                 raise ValueError("ordered: sigma must be a single number")

@@ -38,6 +38,12 @@ class Policy:
         logphi = float(self.dist.log_prob(torch.as_tensor(u[None]), theta)[0])
         return Decision(u, theta[0].numpy().copy(), logphi)
 
+    def set_variance(self, variance: float) -> None:
+        """phi = N(theta, variance I) from the next draw on (``distribution.anneal``,
+        core/exploration.py)."""
+        if variance != self.dist.C[0, 0]:
+            self.dist = NormalDistribution(variance, self.dist.dim)
+
     def theta(self, x: np.ndarray) -> np.ndarray:
         """theta(x; w) alone (for reward terms that depend on it, Plant.theta_penalty)."""
         X = torch.as_tensor(self.plant.features(np.asarray(x, dtype=np.float64))[None], dtype=DTYPE)
@@ -66,6 +72,10 @@ class CompiledPolicy(Policy):
         # Compile (or load from numba's cache) now, not at a realtime run's first action.
         theta = policy_forward(self._p, *self._dims, np.zeros(actor.n_in), self._ws)
         normal_log_prob(theta, theta, self._C_inv, self._log_norm)
+
+    def set_variance(self, variance: float) -> None:
+        super().set_variance(variance)
+        self._C_inv, self._log_norm = self.dist.C_inv.numpy(), self.dist.log_norm
 
     def act(self, x: np.ndarray, rng: np.random.Generator) -> Decision:
         theta = self.theta(x)

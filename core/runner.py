@@ -15,6 +15,7 @@ import numpy as np
 
 from irl.core.algorithms import Algorithm, Transition, make_algorithm
 from irl.core.config import RunConfig
+from irl.core.exploration import VarianceSchedule
 from irl.core.kernels.onestep import OneStepKernel
 from irl.core.plants import build_plant
 from irl.core.plants.base import label_of
@@ -67,6 +68,8 @@ def run_lockstep(
     build = TransitionBuilder(cfg, plant)
     box = cfg.algorithm.theta_box  # G's box of theta, where the algorithm has one
     rng = np.random.default_rng(seeds["explorer"])
+    d = cfg.distribution  # the explorer's side of an annealed C (core/exploration.py)
+    schedule = None if d.anneal is None else VarianceSchedule(d.variance, d.anneal)
     out = RunResult(algorithm=algo)
     if cfg.stop.trials is None and cfg.stop.average is None and max_steps is None:
         raise ValueError("an in-process run needs stop.trials, stop.average or max_steps")
@@ -76,6 +79,8 @@ def run_lockstep(
         if trial > 0:
             x, _ = plant.reset()
         total, n, x0 = 0.0, 0, tuple(float(v) for v in x)
+        if schedule is not None:
+            policy.set_variance(schedule.at_trial(trial))
         while True:
             dec = policy.act(x, rng)
             theta = dec.theta.tolist()  # a few numbers: Python's max and compares beat numpy's
@@ -87,6 +92,8 @@ def run_lockstep(
             # transition(five(...)), as the explorer and learner build it, in one go
             tr = build.step(policy, x, dec, res.reward, res.obs, res.terminated, trial, label)
             algo.update(algo.observe(tr))  # the step's whole intensity, in one call
+            if schedule is not None:
+                schedule.add(tr.trial, tr.r)
             if keep_transitions:
                 out.transitions.append(tr)
             total += res.reward

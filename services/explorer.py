@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from irl.core.config import RunConfig
+from irl.core.exploration import VarianceSchedule
 from irl.core.plants import build_plant
 from irl.core.policy import Decision, make_policy
 from irl.core.seeding import explorer_seed
@@ -71,6 +72,8 @@ class Explorer:
         self.plant = build_plant(cfg)
         self.policy = make_policy(cfg, self.plant)
         self.build = TransitionBuilder(cfg, self.plant)
+        d = cfg.distribution  # an annealed C follows the trials' rewards (core/exploration.py)
+        self.schedule = None if d.anneal is None else VarianceSchedule(d.variance, d.anneal)
         # A restarted explorer (the supervisor says which restart) draws a fresh stream.
         self.restarts = int(os.environ.get(RESTARTS_ENV, "0"))
         self.rng = np.random.default_rng(explorer_seed(cfg.seed, self.restarts))
@@ -141,9 +144,13 @@ class Explorer:
     def send(self, five: dict, plant_time: float) -> None:
         self.bus.publish("explorer/transition", plant_time, **five)
         self.sent += 1
+        if self.schedule is not None:  # the learner's schedule takes the same transitions
+            self.schedule.add(five["trial"], five["r"])
 
     def act(self, s: PlantState) -> None:
         """Table 5.1 step 1: u ~ phi(. ; theta(x; w)) with the newest weights held."""
+        if self.schedule is not None:
+            self.policy.set_variance(self.schedule.at_trial(s.trial))
         dec = self.policy.act(np.asarray(s.x), self.rng)
         self.bus.publish("explorer/action", s.plant_time, step=s.step, u=dec.u.tolist(),
                          theta=dec.theta.tolist(), logphi=dec.logphi,

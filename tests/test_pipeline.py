@@ -169,14 +169,22 @@ def test_replay_summary_and_plot(lockstep_recording, tmp_path):
     assert png.stat().st_size > 10_000
 
 
+# An annealed exploration variance (core/exploration.py) that changes after the first trial
+# (every average is above -5): the explorer's and the learner's schedules must agree.
+ANNEAL_NOW = {"distribution.anneal": {"final": 0.5, "from_average": -6.0, "to_average": -5.0}}
+
+
 @pytest.mark.parametrize(
-    "profile",
-    ["cartpole-rawc", "cartpole-rawc-lambda", "cartpole-sirawc", "cartpole-sirawc-lambda",
-     "cartpole-irawc-lambda", "cartpole-adhdp", "cartpole-olmhdp"],
+    ("profile", "more"),
+    [("cartpole-rawc", {}), ("cartpole-rawc-lambda", {}), ("cartpole-sirawc", {}),
+     ("cartpole-sirawc-lambda", {}), ("cartpole-irawc-lambda", ANNEAL_NOW),
+     ("cartpole-adhdp", {}), ("cartpole-olmhdp", {})],
+    ids=lambda v: v if isinstance(v, str) else "annealed" if v else "fixed-variance",
 )
-def test_every_algorithm_runs_through_the_four_processes(profile, tmp_path):
+def test_every_algorithm_runs_through_the_four_processes(profile, more, tmp_path):
     """The plant and explorer do not change with the algorithm; the pipeline equals the core."""
-    cfg = launch_config(tmp_path, "alg", profile=profile, **{"stop.trials": 3, "seed": 5})
+    cfg = launch_config(tmp_path, "alg", profile=profile,
+                        **{"stop.trials": 3, "seed": 5, **more})
     res = launch(cfg, quiet=True)
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     got = as_tuples(transitions(res.recording))

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from irl.core.approximators import ArctanMLP
-from irl.core.config import RunConfig
+from irl.core.config import ConfigError, RunConfig
 from irl.core.plants import Plant
 from irl.core.policy import make_actor, make_policy_distribution
 from irl.core.state import Stateful, record
@@ -64,6 +64,7 @@ class Algorithm(Stateful, ABC):
     name: str
     labelled = False  # the ILRAWC family stores labels [L, H] in place of u (labelled.py)
     db: TransitionDatabase | None = None  # D, for the algorithms that keep one (irawc.py)
+    anneals = False  # takes distribution.anneal (the IRAWC family's estimators, irawc.py)
     _state = ("rng", "actor", "critic", "n_observed", "total_updates", "step_stats")
 
     def __init__(self, cfg: RunConfig, plant: Plant, seed: int) -> None:
@@ -74,6 +75,10 @@ class Algorithm(Stateful, ABC):
         self.actor: ArctanMLP = make_actor(cfg, plant, self.rng)
         self.critic: ArctanMLP = self.make_critic()
         self.dist = make_policy_distribution(cfg, plant)
+        if cfg.distribution.anneal is not None and not self.anneals:
+            raise ConfigError(
+                f"config field distribution.anneal: {self.name!r} keeps phi's variance fixed "
+                "(anneal takes irawc, irawc_lambda, sirawc and sirawc_lambda)")
         self.n_observed = 0  # transitions seen: the version of the published weights
         self.total_updates = 0
         self.step_stats = StepStats()

@@ -47,6 +47,8 @@ from irl.core.algorithms.estimators import bound_G, one_step_td, rho_and_grad_co
 from irl.core.approximators import DTYPE
 from irl.core.config import ConfigError
 from irl.core.database import TransitionDatabase
+from irl.core.distributions import NormalDistribution
+from irl.core.exploration import VarianceSchedule
 from irl.core.kernels import irawc as kernel
 from irl.core.state import Stateful
 
@@ -142,10 +144,13 @@ class SlotRows:
 
 class IRAWC(Algorithm):
     name = "irawc"
+    anneals = True
     _state = ("db", "shuffle", "_carry")  # checkpointed besides the base's (core/state.py)
 
     def __init__(self, cfg, plant, seed: int) -> None:
         super().__init__(cfg, plant, seed)
+        d = cfg.distribution  # its C, if annealed, follows the trials' rewards (exploration.py)
+        self.schedule = None if d.anneal is None else VarianceSchedule(d.variance, d.anneal)
         self.db = self._database()
         self.shuffle = Reshuffler(self.rng)
         self._carry = 0.0  # fractional part of n1 #D carried to the next step
@@ -194,7 +199,30 @@ class IRAWC(Algorithm):
         if self._rows is not None:  # D is another: its features are recomputed whole
             self._rows.stale = set(range(len(self.db)))
 
+    def state_names(self) -> list[str]:
+        names = super().state_names()  # (a run without anneal keeps its checkpoints' keys)
+        return names if self.schedule is None else [*names, "schedule"]
+
+    def set_variance(self, variance: float) -> None:
+        """phi = N(theta, variance I) for the estimators from now on (distribution.anneal);
+        the kernels read C^-1 and the normaliser from ``self.dist`` at each call."""
+        if variance != self.dist.C[0, 0]:
+            self.dist = NormalDistribution(variance, self.dist.dim)
+
+    @property
+    def beta_actor(self) -> float:
+        """beta^theta; with an annealed C and ``keep_step``, times C / C_0: step 4(c)'s
+        direction carries C^-1 (u - theta), whose size grows as 1 / sqrt(C) when C shrinks,
+        and the step in theta it makes stays that of C_0."""
+        d = self.cfg.distribution
+        if d.anneal is None or not d.anneal.keep_step:
+            return self.a.beta_actor
+        return self.a.beta_actor * (float(self.dist.C[0, 0]) / float(d.variance))
+
     def observe(self, tr: Transition) -> int:
+        if self.schedule is not None:  # the trial's C, as the explorer drew u_t with
+            self.schedule.add(tr.trial, tr.r)
+            self.set_variance(self.schedule.variance)
         self._store(tr)  # step 3
         self.n_observed += 1
         self.begin_step()
@@ -254,7 +282,7 @@ class IRAWC(Algorithm):
             (d * coef)[:, None] * self.dist.grad_log_prob(u, theta),
             theta, a.theta_low, a.theta_high, a.g_c,
         )
-        self.actor.params.add_(self.actor.vjp(tcache, g), alpha=a.beta_actor)
+        self.actor.params.add_(self.actor.vjp(tcache, g), alpha=self.beta_actor)
         return d, rho, coef
 
     def _draws(self, idx: np.ndarray) -> np.ndarray:

@@ -372,7 +372,7 @@ class IRAWCLambda(IRAWC):
             self.actor.params.numpy(), self.critic.params.numpy(),
             np.array([self.actor.n_in, self.actor.n_hidden, self.actor.n_out,
                       self.critic.n_hidden, a.minibatch]),
-            np.array([a.beta_critic, a.beta_actor, a.rho_b, a.theta_low, a.theta_high, a.g_c,
+            np.array([a.beta_critic, self.beta_actor, a.rho_b, a.theta_low, a.theta_high, a.g_c,
                       self.dist.log_norm, a.gamma, a.lambda_max, a.upsilon_max]),
             self.dist.C_inv.numpy(), Fx, After, self.successor,
             mb.idx, mb.depth, mb.xi)

@@ -77,6 +77,7 @@ class _Labelled:
     """Mixin: phi -> phi^L and D's action column -> [L, H]; the parent does the rest."""
 
     labelled = True
+    anneals = False  # phi^L's variance is the labels' (spec-deviations 9)
 
     def stored_action_dim(self) -> int:
         # Called from IRAWC.__init__ (after Algorithm.__init__ has set phi): swap phi for phi^L.

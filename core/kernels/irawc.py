@@ -336,7 +336,7 @@ def run(algo, Fx: np.ndarray, After: np.ndarray,
     IRAWC ``algo`` (its actor and phi ``fits``), the weights updated in place
     (``tensor.numpy()`` shares the tensors' memory); the last minibatch's d_i, rho_i, c_i."""
     a, actor, critic, dist = algo.a, algo.actor, algo.critic, algo.dist
-    steps = [a.beta_critic, a.beta_actor, a.rho_b, a.theta_low, a.theta_high, a.g_c]
+    steps = [a.beta_critic, algo.beta_actor, a.rho_b, a.theta_low, a.theta_high, a.g_c]
     if isinstance(actor, ArctanMLP):
         return irawc_internal_loop(
             actor.params.numpy(), critic.params.numpy(),
