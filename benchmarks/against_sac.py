@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import re
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -121,19 +122,29 @@ def run_sac(plant: str, seed: int, trials: int, greedy: int) -> dict:
             "settings": {**settings, "sb3_defaults": True}}
 
 
-def run_profile(plant: str, profile: str, seed: int, trials: int, greedy: int,
-                out: Path) -> dict:
-    """One of the project's profiles as ``irl train`` runs it, then its greedy trials."""
+def learner_name(profile: str, tag: str | None) -> str:
+    """A learner's name in the table and its files: the profile, ``+tag`` with ``--set``."""
+    return profile if tag is None else f"{profile}+{tag}"
+
+
+def run_profile(plant: str, learner: str, seed: int, trials: int, greedy: int,
+                out: Path, sets: dict | None = None) -> dict:
+    """One of the project's profiles as ``irl train`` runs it (``sets``: its ``--set``
+    overrides), then its greedy trials."""
     from irl.core.plants import build_plant
     from irl.core.policy import make_policy
     from irl.tools.profiles import CLEAR, build_config
     from irl.tools.results import load_run
     from irl.tools.train import train
 
-    over = {"seed": seed, "stop.trials": trials, "stop.average": CLEAR, "stop.after_average": 0}
+    profile = learner.split("+")[0]
+    over = {**(sets or {}), "seed": seed, "stop.trials": trials, "stop.average": CLEAR,
+            "stop.after_average": 0}
     if plant != "cartpole":
         over["plant.name"] = plant
     cfg = build_config(profile, over)
+    if sets:  # the run's files carry the tag (a run id takes letters, digits, - and _)
+        cfg = cfg.model_copy(update={"run_id": re.sub(r"[^A-Za-z0-9_-]", "-", learner)[:64]})
     path = train(cfg, out / "runs", quiet=True)
     run = load_run(path)
     w = json.loads(path.with_suffix(".weights.json").read_text())
@@ -148,11 +159,11 @@ def run_profile(plant: str, profile: str, seed: int, trials: int, greedy: int,
         def act(obs: np.ndarray) -> np.ndarray:
             u = np.clip(policy.theta(np.asarray(obs, dtype=float)), -1.0, 1.0)
             return (ours._center + ours._half * u).astype(env.action_space.dtype)
-    return {"learner": profile, "plant": plant, "seed": seed, "wall_s": run["wall_s"][-1],
+    return {"learner": learner, "plant": plant, "seed": seed, "wall_s": run["wall_s"][-1],
             "trials": [_trial_row(*t) for t in zip(run["steps"], run["total_reward"],
                                                     run["terminal"], strict=True)],
             "greedy": greedy_trials(env, act, seed, greedy),
-            "settings": {"profile": profile}}
+            "settings": {"profile": profile, "set": sets or {}}}
 
 
 def greedy_trials(env, act, seed: int, n: int) -> list[list]:
@@ -172,16 +183,18 @@ def greedy_trials(env, act, seed: int, n: int) -> list[list]:
     return rows
 
 
-def run_one(task: tuple, plant: str, trials: int, greedy: int, out: Path) -> dict:
+def run_one(task: tuple, plant: str, trials: int, greedy: int, out: Path,
+            sets: dict | None = None) -> dict:
     """A (learner, seed) task, or its finished file read back."""
     learner, seed = task
     path = out / f"{learner}-seed{seed}.json"
     if path.exists() and (d := json.loads(path.read_text())).get("finished") \
             and d.get("plant", "cartpole") == plant \
-            and len(d["trials"]) == trials and len(d["greedy"]) == greedy:
+            and len(d["trials"]) == trials and len(d["greedy"]) == greedy \
+            and d["settings"].get("set", {}) == ({} if learner == "sac" else sets or {}):
         return d
     d = run_sac(plant, seed, trials, greedy) if learner == "sac" else \
-        run_profile(plant, learner, seed, trials, greedy, out)
+        run_profile(plant, learner, seed, trials, greedy, out, sets)
     d["finished"] = True
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(d))
@@ -242,6 +255,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--late", type=int, nargs=2, default=None, metavar=("FROM", "TO"),
                     help="the trials after learning, 0-based, end exclusive (200 300; for a "
                     "gym plant the last fifth)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override the profiles' config (as irl train --set); needs --tag")
+    ap.add_argument("--tag", default=None,
+                    help="the overridden profiles' name suffix: <profile>+<tag>")
     ap.add_argument("--no-sac", action="store_true", help="only the project's profiles")
     ap.add_argument("--out", type=Path, default=None,
                     help="(docs/results/against-sac, or .../against-sac-<env id>)")
@@ -260,11 +277,17 @@ def main(argv: list[str] | None = None) -> None:
 
     over = {} if cartpole else {"plant.name": a.plant}
     dt = build_config(profiles[0], over).plant.dt  # also: a bad env id fails here, in one line
-    learners = ([] if a.no_sac else ["sac"]) + profiles
+    if bool(a.set) != bool(a.tag):
+        ap.error("--set and --tag go together (the tag names the overridden runs)")
+    from irl.tools.profiles import parse_set
+
+    sets = parse_set(a.set)
+    build_config(profiles[0], {**over, **sets})  # a bad --set fails here, in one line
+    learners = ([] if a.no_sac else ["sac"]) + [learner_name(p, a.tag) for p in profiles]
     tasks = [(name, seed) for name in learners for seed in a.seeds]
-    more = [[x] * len(tasks) for x in (a.plant, a.trials, a.greedy, out)]
+    more = [[x] * len(tasks) for x in (a.plant, a.trials, a.greedy, out, sets)]
     if a.jobs <= 1:
-        runs = [run_one(t, a.plant, a.trials, a.greedy, out) for t in tasks]
+        runs = [run_one(t, a.plant, a.trials, a.greedy, out, sets) for t in tasks]
     else:
         with ProcessPoolExecutor(a.jobs, mp_context=mp.get_context("spawn")) as ex:
             runs = list(ex.map(run_one, tasks, *more))
