@@ -123,9 +123,9 @@ class VarianceAnneal(_Strict):
     from_average: float = Field(description="the average up to which C stays the initial")
     to_average: float = Field(description="the average from which C is final")
     window: int = Field(10, ge=1, description="trials in the average (SPEC-NOTES 14's 10)")
-    keep_step: bool = Field(
-        True, description="scale beta^theta by C / C_0, so the actor's step in theta stays: "
-        "d ln phi / d theta = C^-1 (u - theta) grows as C shrinks")
+    step_power: float = Field(
+        1.0, ge=0.0, le=2.0, description="beta^theta times (C / C_0)^step_power: 0 leaves it; "
+        "1 makes a sample's step shrink as sqrt(C) instead of growing as 1 / sqrt(C)")
 
     @model_validator(mode="after")
     def _check(self) -> VarianceAnneal:

@@ -211,13 +211,16 @@ class IRAWC(Algorithm):
 
     @property
     def beta_actor(self) -> float:
-        """beta^theta; with an annealed C and ``keep_step``, times C / C_0: step 4(c)'s
-        direction carries C^-1 (u - theta), whose size grows as 1 / sqrt(C) when C shrinks,
-        and the step in theta it makes stays that of C_0."""
+        """beta^theta; with an annealed C, times (C / C_0)^p, p = ``anneal.step_power``. Step
+        4(c)'s sample direction d_i C^-1 (u - theta) has the size C^-1/2 |d_i| (u - theta is
+        of size sqrt(C)), so with C shrinking it grows as 1 / sqrt(C) in whatever part of d_i
+        does not shrink with u - theta (the critic's error, the plant's chance): p = 1/2
+        holds that part's step at C_0's, p = 1 (the default) shrinks it as sqrt(C / C_0)."""
         d = self.cfg.distribution
-        if d.anneal is None or not d.anneal.keep_step:
+        if d.anneal is None or d.anneal.step_power == 0.0:
             return self.a.beta_actor
-        return self.a.beta_actor * (float(self.dist.C[0, 0]) / float(d.variance))
+        return self.a.beta_actor * (float(self.dist.C[0, 0]) / float(d.variance)) \
+            ** d.anneal.step_power
 
     def observe(self, tr: Transition) -> int:
         if self.schedule is not None:  # the trial's C, as the explorer drew u_t with
