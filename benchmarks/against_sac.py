@@ -242,6 +242,19 @@ def table(runs: list[dict], threshold: float | None = THRESHOLD,
     return out
 
 
+def plot(runs: list[dict], out: Path, threshold: float | None, plant: str) -> Path:
+    """Every learner's learning curve (10-trial step-weighted average), mean of its seeds with
+    the min-max band, as ``irl results --plot`` draws the sweeps' (tools/results.plot_runs)."""
+    from irl.tools.results import plot_runs
+
+    groups: dict[str, list[dict]] = {}
+    for d in runs:
+        s, r = (list(c) for c in list(zip(*d["trials"], strict=True))[:2])
+        groups.setdefault(d["learner"], []).append(
+            {"steps": s, "total_reward": r, "config": {"seed": d["seed"]}})
+    return plot_runs(groups, out, threshold if threshold is not None else float("nan"), plant)
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--plant", default="cartpole", help="cartpole or gym:<env id>")
@@ -263,6 +276,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", type=Path, default=None,
                     help="(docs/results/against-sac, or .../against-sac-<env id>)")
     ap.add_argument("--jobs", type=int, default=2, help="runs at a time (one core each)")
+    ap.add_argument("--plot", type=Path, default=None, help="PNG of the learning curves")
     a = ap.parse_args(argv)
     cartpole = a.plant == "cartpole"
     if not cartpole and not a.plant.startswith("gym:"):
@@ -294,6 +308,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{a.plant}: {len(tasks)} runs, {a.trials} learning and {a.greedy} greedy trials "
           f"each, into {out}/")
     print("\n".join(table(runs, threshold, late, dt)))
+    if a.plot:
+        print(f"learning curves {plot(runs, a.plot, threshold, a.plant)}")
 
 if __name__ == "__main__":
     main()

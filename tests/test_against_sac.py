@@ -5,15 +5,19 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from benchmarks.against_sac import main  # SB3 is in the test extra: no skip if it is missing
+from irl.core.config import ConfigError
 
 
 def test_sac_and_a_profile_run_the_same_protocol_and_a_second_call_only_reads(
         tmp_path, capsys) -> None:
     argv = ["--seeds", "1", "--trials", "12", "--greedy", "3", "--jobs", "1",
-            "--out", str(tmp_path)]
+            "--out", str(tmp_path), "--plot", str(tmp_path / "curves.png")]
     main(argv)
     table = capsys.readouterr().out
+    assert (tmp_path / "curves.png").stat().st_size > 10_000
     assert "| sac | 1 |" in table and "| cartpole-irawc | 1 |" in table
     runs = {p.name: json.loads(p.read_text()) for p in tmp_path.glob("*-seed1.json")}
     assert set(runs) == {"sac-seed1.json", "cartpole-irawc-seed1.json"}
@@ -31,6 +35,21 @@ def test_sac_and_a_profile_run_the_same_protocol_and_a_second_call_only_reads(
     main(argv)
     assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("*-seed1.json")} == mtimes
     assert capsys.readouterr().out.splitlines()[2:] == table.splitlines()[2:]
+
+
+def test_a_profile_with_overrides_runs_under_its_tag_and_bad_overrides_are_one_line(
+        tmp_path, capsys) -> None:
+    argv = ["--no-sac", "--seeds", "2", "--trials", "3", "--greedy", "1", "--jobs", "1",
+            "--out", str(tmp_path), "--tag", "an",
+            "--set", "distribution.anneal={final=1.0, from_average=0.0, to_average=0.5}"]
+    main(argv)
+    assert "| cartpole-irawc+an | 1 |" in capsys.readouterr().out
+    d = json.loads((tmp_path / "cartpole-irawc+an-seed2.json").read_text())
+    assert d["settings"]["set"]["distribution.anneal"]["final"] == 1.0
+    with pytest.raises(SystemExit):  # --set without --tag would name the run as the profile
+        main(argv[:-4] + argv[-2:])
+    with pytest.raises(ConfigError, match="from_average < to_average"):
+        main([*argv[:-1], "distribution.anneal={final=1.0, from_average=0.5, to_average=0.5}"])
 
 
 def test_the_harness_runs_a_gym_plant_with_the_same_initial_states(tmp_path, capsys) -> None:
