@@ -277,6 +277,8 @@ def main(argv: list[str] | None = None) -> None:
                     help="(docs/results/against-sac, or .../against-sac-<env id>)")
     ap.add_argument("--jobs", type=int, default=2, help="runs at a time (one core each)")
     ap.add_argument("--plot", type=Path, default=None, help="PNG of the learning curves")
+    ap.add_argument("--report", action="store_true",
+                    help="run nothing: the table (and --plot) of every finished run in --out")
     a = ap.parse_args(argv)
     cartpole = a.plant == "cartpole"
     if not cartpole and not a.plant.startswith("gym:"):
@@ -288,6 +290,21 @@ def main(argv: list[str] | None = None) -> None:
                                            "against-sac-" + a.plant[4:].replace("/", "-"))
     out.mkdir(parents=True, exist_ok=True)
     from irl.tools.profiles import build_config
+
+    if a.report:  # every learner of every earlier invocation into this folder, one table
+        runs = [d for f in sorted(out.glob("*-seed*.json"))
+                if (d := json.loads(f.read_text())).get("finished")
+                and d.get("plant", "cartpole") == a.plant]
+        runs.sort(key=lambda d: (d["learner"] != "sac", d["learner"], d["seed"]))
+        if not runs:
+            ap.error(f"--report: no finished runs of {a.plant} in {out}/")
+        dt = build_config(runs[-1]["settings"].get("profile", profiles[0]),
+                          {} if cartpole else {"plant.name": a.plant}).plant.dt
+        print(f"{a.plant}: {len(runs)} finished runs in {out}/")
+        print("\n".join(table(runs, threshold, late, dt)))
+        if a.plot:
+            print(f"learning curves {plot(runs, a.plot, threshold, a.plant)}")
+        return
 
     over = {} if cartpole else {"plant.name": a.plant}
     dt = build_config(profiles[0], over).plant.dt  # also: a bad env id fails here, in one line
