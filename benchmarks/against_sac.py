@@ -329,4 +329,9 @@ def main(argv: list[str] | None = None) -> None:
         print(f"learning curves {plot(runs, a.plot, threshold, a.plant)}")
 
 if __name__ == "__main__":
-    main()
+    from irl.core.config import ConfigError
+
+    try:
+        main()
+    except ConfigError as e:  # a bad profile, --set or env id: one line, no traceback
+        raise SystemExit(f"against_sac: {e}") from None

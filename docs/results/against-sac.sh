@@ -3,7 +3,7 @@
 # beat SAC, 5 seeds each, through benchmarks/against_sac.py's one protocol (300 learning trials,
 # then 100 greedy ones). A run whose file is in the folder is read, not run again, so this
 # script resumes; the last command prints the one table of everything there and draws it.
-#   bash docs/results/against-sac.sh          # about 3 h of one core for SAC, 3 min a run else
+#   bash docs/results/against-sac.sh   # SAC: about 17 min of a core a seed; ours: 2-3 min a run
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 H="python -m benchmarks.against_sac --seeds 1 2 3 4 5 --trials 300 --greedy 100"
@@ -25,10 +25,11 @@ python -m benchmarks.against_sac --report --out $OUT --plot $OUT/against-sac.png
 # The screen before them: seed 1 alone, one change at a time (docs/results.md lists them).
 S="python -m benchmarks.against_sac --no-sac --seeds 1 --trials 300 --greedy 100"
 SO=$OUT/screen
-an() { echo "distribution.anneal={final=$1, from_average=$2, to_average=$3$4}"; }
+an() { echo "distribution.anneal={final=$1, from_average=$2, to_average=$3${4:-}}"; }
 $S --out $SO --tag base --set algorithm.minibatch=1  # the profile's own value: no change
 $S --out $SO --tag a1 --set "$(an 0.25 0.5 0.85 ', step_power=0.0')"
 $S --out $SO --tag a2 --set "$(an 0.25 0.5 0.85)"
+$S --out $SO --tag a6 --set "$(an 0.25 0.5 0.85 ', step_power=0.5')"
 $S --out $SO --tag a3 --set "$(an 1.0 0.5 0.85)"
 $S --out $SO --tag a4 --set "$(an 0.25 0.3 0.75)"
 $S --out $SO --tag a5 --set "$(an 0.25 0.5 0.85 ', step_power=0.0')" --set algorithm.beta_actor=5e-4
