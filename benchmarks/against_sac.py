@@ -298,6 +298,9 @@ def main(argv: list[str] | None = None) -> None:
         runs.sort(key=lambda d: (d["learner"] != "sac", d["learner"], d["seed"]))
         if not runs:
             ap.error(f"--report: no finished runs of {a.plant} in {out}/")
+        if not a.late and not cartpole:  # the last fifth of the runs as they were run
+            n = min(len(d["trials"]) for d in runs)
+            late = (n * 4 // 5, n)
         dt = build_config(runs[-1]["settings"].get("profile", profiles[0]),
                           {} if cartpole else {"plant.name": a.plant}).plant.dt
         print(f"{a.plant}: {len(runs)} finished runs in {out}/")
