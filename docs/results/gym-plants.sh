@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# docs/results.md, "Gymnasium plants against SAC" (issue 16): SB3's SAC (its defaults, gamma
+# 0.99, on the env's raw observations) and IRAWC (gym-pendulum-irawc, and with the larger
+# networks of the SAC issue's `big`) on gymnasium's Pendulum-v1 as the plant, 5 seeds, 100
+# learning trials (200 steps each) and 20 greedy ones. Finished runs are read, not run again.
+#   bash docs/results/gym-plants.sh   # SAC: about 7 min of a core a seed; IRAWC: 30 s a run
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+export IRL_PROGRESS=0
+P=(--plant gym:Pendulum-v1 --seeds 1 2 3 4 5 --trials 100 --greedy 20 --threshold -1.0)
+python -m benchmarks.against_sac "${P[@]}" --profiles gym-pendulum-irawc
+python -m benchmarks.against_sac "${P[@]}" --no-sac --profiles gym-pendulum-irawc --tag big \
+  --set algorithm.hidden_actor=40 --set algorithm.hidden_critic=80
+python -m benchmarks.against_sac --plant gym:Pendulum-v1 --threshold -1.0 --report \
+  --plot docs/results/against-sac-Pendulum-v1/pendulum.png
+# Not run yet: InvertedDoublePendulum-v5 (MuJoCo), which SAC needs some 10^5 steps to learn.
