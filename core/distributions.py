@@ -45,6 +45,13 @@ class NormalDistribution:
         _sign, logdet = np.linalg.slogdet(C)
         self.log_norm = -0.5 * (dim * math.log(2.0 * math.pi) + logdet)
 
+    def with_variance(self, variance: float) -> NormalDistribution:
+        """N(theta, variance I): this distribution if that is its C already (an annealed C,
+        core/exploration.py, changes at trial starts only)."""
+        if np.array_equal(self.C, np.eye(self.dim) * variance):
+            return self
+        return NormalDistribution(variance, self.dim)
+
     def sample(self, theta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """u ~ N(theta, C) for one theta of shape (m,)."""
         z = rng.standard_normal(self.dim)

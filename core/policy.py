@@ -41,8 +41,7 @@ class Policy:
     def set_variance(self, variance: float) -> None:
         """phi = N(theta, variance I) from the next draw on (``distribution.anneal``,
         core/exploration.py)."""
-        if variance != self.dist.C[0, 0]:
-            self.dist = NormalDistribution(variance, self.dist.dim)
+        self.dist = self.dist.with_variance(variance)
 
     def theta(self, x: np.ndarray) -> np.ndarray:
         """theta(x; w) alone (for reward terms that depend on it, Plant.theta_penalty)."""

@@ -47,7 +47,6 @@ from irl.core.algorithms.estimators import bound_G, one_step_td, rho_and_grad_co
 from irl.core.approximators import DTYPE
 from irl.core.config import ConfigError
 from irl.core.database import TransitionDatabase
-from irl.core.distributions import NormalDistribution
 from irl.core.exploration import VarianceSchedule
 from irl.core.kernels import irawc as kernel
 from irl.core.state import Stateful
@@ -206,8 +205,7 @@ class IRAWC(Algorithm):
     def set_variance(self, variance: float) -> None:
         """phi = N(theta, variance I) for the estimators from now on (distribution.anneal);
         the kernels read C^-1 and the normaliser from ``self.dist`` at each call."""
-        if variance != self.dist.C[0, 0]:
-            self.dist = NormalDistribution(variance, self.dist.dim)
+        self.dist = self.dist.with_variance(variance)
 
     @property
     def beta_actor(self) -> float:
