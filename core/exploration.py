@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from irl.core.config import RunConfig, VarianceAnneal
+from irl.core.config import VarianceAnneal
 from irl.core.state import Stateful
 
 
@@ -38,12 +38,6 @@ def annealed_variance(initial: float, anneal: VarianceAnneal, average: float | N
         return initial
     s = min(1.0, (average - anneal.from_average) / (anneal.to_average - anneal.from_average))
     return initial * math.exp(s * math.log(anneal.final / initial))
-
-
-def schedule_of(cfg: RunConfig) -> VarianceSchedule | None:
-    """The run's schedule of C, or None when its variance is fixed (no ``anneal``)."""
-    d = cfg.distribution
-    return None if d.anneal is None else VarianceSchedule(d.variance, d.anneal)
 
 
 class VarianceSchedule(Stateful):

@@ -15,7 +15,7 @@ import numpy as np
 
 from irl.core.algorithms import Algorithm, Transition, make_algorithm
 from irl.core.config import RunConfig
-from irl.core.exploration import schedule_of
+from irl.core.exploration import VarianceSchedule
 from irl.core.kernels.onestep import OneStepKernel
 from irl.core.plants import build_plant
 from irl.core.plants.base import label_of
@@ -68,7 +68,8 @@ def run_lockstep(
     build = TransitionBuilder(cfg, plant)
     box = cfg.algorithm.theta_box  # G's box of theta, where the algorithm has one
     rng = np.random.default_rng(seeds["explorer"])
-    schedule = schedule_of(cfg)  # the explorer's side of an annealed C (core/exploration.py)
+    d = cfg.distribution  # the explorer's side of an annealed C (core/exploration.py)
+    schedule = None if d.anneal is None else VarianceSchedule(d.variance, d.anneal)
     out = RunResult(algorithm=algo)
     if cfg.stop.trials is None and cfg.stop.average is None and max_steps is None:
         raise ValueError("an in-process run needs stop.trials, stop.average or max_steps")

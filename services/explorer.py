@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from irl.core.config import RunConfig
-from irl.core.exploration import schedule_of
+from irl.core.exploration import VarianceSchedule
 from irl.core.plants import build_plant
 from irl.core.policy import Decision, make_policy
 from irl.core.seeding import explorer_seed
@@ -72,7 +72,8 @@ class Explorer:
         self.plant = build_plant(cfg)
         self.policy = make_policy(cfg, self.plant)
         self.build = TransitionBuilder(cfg, self.plant)
-        self.schedule = schedule_of(cfg)  # an annealed C follows the trials' rewards
+        d = cfg.distribution  # an annealed C follows the trials' rewards (core/exploration.py)
+        self.schedule = None if d.anneal is None else VarianceSchedule(d.variance, d.anneal)
         # A restarted explorer (the supervisor says which restart) draws a fresh stream.
         self.restarts = int(os.environ.get(RESTARTS_ENV, "0"))
         self.rng = np.random.default_rng(explorer_seed(cfg.seed, self.restarts))

@@ -47,7 +47,7 @@ from irl.core.algorithms.estimators import bound_G, one_step_td, rho_and_grad_co
 from irl.core.approximators import DTYPE
 from irl.core.config import ConfigError
 from irl.core.database import TransitionDatabase
-from irl.core.exploration import schedule_of
+from irl.core.exploration import VarianceSchedule
 from irl.core.kernels import irawc as kernel
 from irl.core.state import Stateful
 
@@ -148,7 +148,8 @@ class IRAWC(Algorithm):
 
     def __init__(self, cfg, plant, seed: int) -> None:
         super().__init__(cfg, plant, seed)
-        self.schedule = schedule_of(cfg)  # its C, if annealed, follows the trials' rewards
+        d = cfg.distribution  # its C, if annealed, follows the trials' rewards (exploration.py)
+        self.schedule = None if d.anneal is None else VarianceSchedule(d.variance, d.anneal)
         self.db = self._database()
         self.shuffle = Reshuffler(self.rng)
         self._carry = 0.0  # fractional part of n1 #D carried to the next step
