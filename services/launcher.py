@@ -28,6 +28,7 @@ from what it records; the launcher only checks its ports are free before anythin
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -41,13 +42,14 @@ from irl.core.config import RunConfig
 from irl.core.metrics import step_weighted_curve
 from irl.messages import PROCESSES, SERVICES, LearnerStats, ProcessEvent, TrialEvent, alive_key
 from irl.services.bus import Bus, Liveness, check_zenoh_configs, zenoh_config_source
-from irl.services.process import RESTARTS_ENV
+from irl.services.process import RESTARTS_ENV, STACKS_SIGNAL
 from irl.services.recorder import recording_path
 
 ORDER = SERVICES  # start order: recorder first, so that nothing goes unrecorded
 # An external plant told the run's stop condition leaves right after its last trial's end
 # event; one that goes on is not waited for longer than this before the others are stopped.
 EXTERNAL_STOP_GRACE_S = 10.0
+STACKS_WAIT_S = 1.0  # for a process that did not stop to write its stacks before its kill
 
 
 @dataclass
@@ -69,14 +71,26 @@ def _spawn(name: str, config_path: Path, log, restarts: int = 0) -> subprocess.P
     )
 
 
-def _stop(proc: subprocess.Popen, timeout: float) -> int | None:
+def _stop(proc: subprocess.Popen, timeout: float, log=None, name: str = "") -> int | None:
+    """SIGTERM, then after ``timeout`` s SIGKILL; before the kill the process is asked for its
+    threads' stacks (``STACKS_SIGNAL``: they go to the run's log) and the kill is noted there."""
     if proc.poll() is None:
         proc.terminate()
         try:
             proc.wait(timeout)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(STACKS_SIGNAL)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(STACKS_WAIT_S)  # time to write them; it may also stop meanwhile
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(5)
+                if log is not None:
+                    log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} launcher {name} did not "
+                              f"stop within {timeout:g} s of SIGTERM: killed; its threads' "
+                              "stacks are above\n".encode())
+                    log.flush()
     return proc.returncode
 
 
@@ -322,13 +336,14 @@ def launch(cfg: RunConfig, *, quiet: bool = False, external_plant: bool = False,
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut this short
         codes = {}
-        for name in reversed(ORDER):  # plant first, recorder last
-            if name in procs:
-                codes[name] = _stop(procs[name], timeout=15 if name == "recorder" else 10)
-            # After the plant's end, the last transitions learned; not after an interrupt of
-            # an external plant still stepping (its stream would keep the bus busy).
-            if name == "plant" and (name in procs or (plant is not None and plant.left)):
-                _wait_quiet(progress, trials, stats, cfg.run_id)
+        with open(log_path, "ab") as log:
+            for name in reversed(ORDER):  # plant first, recorder last
+                if name in procs:
+                    codes[name] = _stop(procs[name], 15 if name == "recorder" else 10, log, name)
+                # After the plant's end, the last transitions learned; not after an interrupt
+                # of an external plant still stepping (its stream would keep the bus busy).
+                if name == "plant" and (name in procs or (plant is not None and plant.left)):
+                    _wait_quiet(progress, trials, stats, cfg.run_id)
         _pump(progress, trials, stats, cfg.run_id, timeout=0)
         bus.close()
         signal.signal(signal.SIGINT, signal.default_int_handler)

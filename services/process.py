@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import gc
 import logging
 import os
@@ -17,6 +18,9 @@ from irl.core.config import ConfigError, RunConfig, error_line
 # The supervisor tells a process it restarts which restart it is (1, 2, ...): the explorer
 # derives a fresh random stream from it (irl.core.seeding.explorer_seed).
 RESTARTS_ENV = "IRL_RESTART_COUNT"
+# A process that does not stop when told is sent this before it is killed: it writes every
+# thread's Python stack to its stderr (the run's log), so a hang leaves its place behind.
+STACKS_SIGNAL = signal.SIGUSR1
 
 
 class StopFlag:
@@ -114,4 +118,6 @@ def run_service(name: str, cfg: RunConfig) -> None:
     from irl.services.bus import check_zenoh_configs
 
     check_zenoh_configs(cfg, [name])
+    # From C, at the signal: it works while the main thread is stuck, even holding the GIL.
+    faulthandler.register(STACKS_SIGNAL, all_threads=True)
     importlib.import_module(f"irl.services.{name}").run(cfg)

@@ -46,3 +46,48 @@ def test_ctrl_c_stops_cleanly_and_leaves_nothing_behind(tmp_path):
     assert len(rec.trials) >= 5 and rec.trials[-1].reason == "stopped"
     assert (tmp_path / "sigint1.png").exists()  # the CLI plots the launcher's recording
     assert (tmp_path / "sigint1.png").exists()
+
+
+HUNG_SERVICE = """
+import faulthandler, signal, sys, threading, time
+from irl.services.process import STACKS_SIGNAL
+faulthandler.register(STACKS_SIGNAL, all_threads=True)  # as run_service does
+signal.signal(signal.SIGTERM, signal.SIG_IGN)           # a service that will not stop
+def stuck_in_finish():
+    threading.Event().wait()
+threading.Thread(target=lambda: time.sleep(60), name="zenoh-like", daemon=True).start()
+print("ready", flush=True)
+stuck_in_finish()
+"""
+
+
+def test_a_process_that_will_not_stop_leaves_its_stacks_in_the_log_before_its_kill(tmp_path):
+    from irl.services.launcher import _stop
+
+    log_path = tmp_path / "run.log"
+    with open(log_path, "ab") as log:
+        proc = subprocess.Popen([sys.executable, "-c", HUNG_SERVICE], stdout=subprocess.PIPE,
+                                stderr=log)
+        assert proc.stdout.readline() == b"ready\n"
+        t0 = time.monotonic()
+        code = _stop(proc, 0.5, log, "recorder")
+        took = time.monotonic() - t0
+    text = log_path.read_text()
+    assert code == -signal.SIGKILL
+    assert took < 5
+    # Every thread's stack, the stuck main thread's with the function it is stuck in.
+    assert text.lower().count("thread 0x") == 2, text  # "Current thread 0x..." and the other
+    assert 'in stuck_in_finish' in text, text
+    assert text.rstrip().endswith("launcher recorder did not stop within 0.5 s of SIGTERM: "
+                                  "killed; its threads' stacks are above"), text
+
+
+def test_a_process_that_stops_is_not_asked_for_its_stacks(tmp_path):
+    from irl.services.launcher import _stop
+
+    log_path = tmp_path / "run.log"
+    with open(log_path, "ab") as log:
+        proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
+                                stderr=log)
+        assert _stop(proc, 5, log, "plant") == -signal.SIGTERM
+    assert log_path.read_text() == ""
