@@ -502,9 +502,10 @@ class SuperviseConfig(_Strict):
     enabled: bool | None = Field(
         None, description="restart dead services; None: on for realtime runs, off for lockstep"
     )
-    processes: list[Literal["explorer", "learner"]] = Field(
-        ["explorer", "learner"],
-        description="the services restarted; a dead plant or recorder ends the run",
+    processes: list[Literal["explorer", "learner", "recorder"]] = Field(
+        ["explorer", "learner", "recorder"],
+        description="the services restarted (a restarted recorder writes the run's next "
+                    "file, <run>.<n>.mcap); a dead plant ends the run",
     )
     max_restarts: int = Field(3, ge=0, description="restarts of one process within window_s")
     window_s: float = Field(60.0, gt=0, description="the window of max_restarts [s]")
@@ -513,8 +514,10 @@ class SuperviseConfig(_Strict):
         return self.enabled if self.enabled is not None else clock == "realtime"
 
 
-# 2: one model per algorithm and per plant (the tagged unions above); 3: algorithm.backend
-CONFIG_VERSION = 4
+# 2: one model per algorithm and per plant (the tagged unions above); 3: algorithm.backend;
+# 4: minibatch's default 1; 5: the recorder supervised too
+CONFIG_VERSION = 5
+OLD_SUPERVISED = ["explorer", "learner"]  # supervise.processes's default before version 5
 
 
 class RunConfig(_Strict):
@@ -572,7 +575,8 @@ class RunConfig(_Strict):
         algorithm config was one flat model of every algorithm's hyperparameters (dumped
         whole), so the fields the recorded algorithm never read are dropped; older still,
         the cart-pole's ``substeps`` stood beside ``plant.params``. Before version 3 every run
-        was torch's; before version 4 an unset ``minibatch`` meant 32."""
+        was torch's; before version 4 an unset ``minibatch`` meant 32; before version 5 the
+        supervisor could not restart the recorder, and its default list is read as today's."""
         data = dict(data)
         if data.get("config_version", 1) < 2:
             plant = dict(data.get("plant", {}))
@@ -589,6 +593,10 @@ class RunConfig(_Strict):
         model = ALGORITHM_CONFIGS.get(algo.get("name", "irawc"))
         if data.get("config_version", 1) < 4 and model and "minibatch" in model.model_fields:
             data["algorithm"] = {"minibatch": 32, **algo}  # the default before version 4
+        if data.get("config_version", 1) < 5 and (
+                data.get("supervise", {}).get("processes") == OLD_SUPERVISED):
+            # The default of its day, when a recorder could not be restarted: today's default.
+            data["supervise"] = {k: v for k, v in data["supervise"].items() if k != "processes"}
         data["config_version"] = CONFIG_VERSION
         return cls.model_validate(data)
 

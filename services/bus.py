@@ -222,12 +222,14 @@ class Bus:
         for suffix, n in seqs.items():
             self._seq[suffix] = max(self._seq[suffix], int(n))
 
-    def publish(self, suffix: str, plant_time: float, **fields) -> BaseModel:
-        """Build the topic's model with a fresh header, send its JSON; returns the message."""
+    def publish(self, suffix: str, plant_time: float, *, wall_time: float | None = None,
+                **fields) -> BaseModel:
+        """Build the topic's model with a fresh header (stamped now, or at ``wall_time`` for
+        a message held back), send its JSON; returns the message."""
         topic = TOPICS[suffix]
         msg = topic.model(
             run_id=self.run_id, seq=self._seq[suffix], plant_time=plant_time,
-            wall_time=time.time(), **fields,
+            wall_time=time.time() if wall_time is None else wall_time, **fields,
         )
         self._seq[suffix] += 1
         self.put(suffix, msg.model_dump_json().encode())

@@ -6,14 +6,17 @@ only when all are there. Children run in their own sessions, so a Ctrl-C reaches
 alone, which then stops them in order: plant, explorer, learner, recorder (which drains the bus
 and closes the MCAP file). No process outlives the launcher.
 
-Supervisor (``supervise``; on by default for realtime runs): an explorer or learner that dies
-(non-zero exit, or killed) is started again with the same config, at most
+Supervisor (``supervise``; on by default for realtime runs): an explorer, learner or recorder
+that dies (non-zero exit, or killed) is started again with the same config, at most
 ``supervise.max_restarts`` times per process within any ``supervise.window_s``; one more death
 gives the run up (the others are stopped as on Ctrl-C, exit 1). Each death, restart (published
 when the new process's liveliness token appears, with the downtime from the death) and giving
 up is a ``ProcessEvent`` on ``launcher/process`` (so it is in the MCAP file), a line on stdout
 and in the run's log; so is each service's first start (token up; time from the launch; log
-only). A dead plant or recorder ends the run, as without supervision.
+only). A restarted recorder goes on in the run's next file (``<run>.1.mcap``, ...; read as one
+by ``services/recordings.py``); the events of its death and restart are held until it is back,
+so they are recorded too; what else was published meanwhile is not. A dead plant ends the run,
+as without supervision.
 
 External plant (``irl launch --external-plant``): every process but the plant is started; the
 plant is a program of its own on the bus (docs/plant-protocol.md), seen only through its
@@ -40,7 +43,15 @@ from pathlib import Path
 
 from irl.core.config import RunConfig
 from irl.core.metrics import step_weighted_curve
-from irl.messages import PROCESSES, SERVICES, LearnerStats, ProcessEvent, TrialEvent, alive_key
+from irl.messages import (
+    PROCESSES,
+    SERVICES,
+    Header,
+    LearnerStats,
+    ProcessEvent,
+    TrialEvent,
+    alive_key,
+)
 from irl.services.bus import Bus, Liveness, check_zenoh_configs, zenoh_config_source
 from irl.services.process import RESTARTS_ENV, STACKS_SIGNAL
 from irl.services.recorder import recording_path
@@ -142,11 +153,27 @@ class Supervisor:
         self.t0 = time.monotonic()
         self.started: set[str] = set()
         self.external: set[str] = set()  # processes not ours: their first token is reported
+        self.recorder_down = False  # between the recorder's death and its restart
+        self.held: list[ProcessEvent] = []  # the events meanwhile, published once it is back
 
     def event(self, process: str, kind: str, **fields) -> None:
-        ev = self.bus.publish("launcher/process", self.progress.plant_time, process=process,
-                              kind=kind, restart_count=len(self.restarts.get(process, [])),
-                              **fields)
+        fields = dict(process=process, kind=kind,
+                      restart_count=len(self.restarts.get(process, [])), **fields)
+        if process == "recorder" and kind == "died":
+            self.recorder_down = True
+        if self.recorder_down and not (process == "recorder" and kind == "restarted"):
+            # Nobody records while the recorder is down: held until it is back (its restart
+            # publishes them first, in order, as they happened), so the recording has them all.
+            ev = ProcessEvent(run_id=self.cfg.run_id, seq=0, wall_time=time.time(),
+                              plant_time=self.progress.plant_time, **fields)
+            self.held.append(ev)
+        else:
+            self.recorder_down = False
+            for h in self.held:
+                self.bus.publish("launcher/process", h.plant_time, wall_time=h.wall_time,
+                                 **h.model_dump(exclude=set(Header.model_fields)))
+            self.held.clear()
+            ev = self.bus.publish("launcher/process", self.progress.plant_time, **fields)
         self.events.append(ev)
         line = (f"supervisor: {process} {kind}"
                 + (f", exit code {ev.exit_code}" if ev.exit_code is not None else "")

@@ -77,7 +77,7 @@ def _mcap_transitions(cfg: RunConfig, seqs: dict[str, int] | None = None) -> lis
     out = []
     for path in run_files(cfg):
         for suffix, m in iter_messages(path, {"explorer/transition", "learner/weights",
-                                              "learner/stats"}):
+                                              "learner/stats"}, whole_run=False):
             if m.run_id != cfg.run_id:
                 continue
             if suffix == "explorer/transition":

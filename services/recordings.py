@@ -1,6 +1,10 @@
 """Reading MCAP recordings of a run: their config, channels, counts, trials and messages,
 decoded with the shared models. The learner reads its run's recording through this after a
-restart and to resume; the replay tools (``irl.tools.replay``) read every file through it."""
+restart and to resume; the replay tools (``irl.tools.replay``) read every file through it.
+
+A run whose recorder was restarted is a set of files, ``<run>.mcap`` then ``<run>.1.mcap``,
+``<run>.2.mcap``, ... (``services/recorder.py``); given the first, ``load`` and
+``iter_messages`` read the set as one recording, in order."""
 
 from __future__ import annotations
 
@@ -20,9 +24,23 @@ class RecordingError(ValueError):
     """Not an MCAP recording of an irl run (or a bad request about one): a one-line error."""
 
 
+def segments(path: str | Path) -> list[Path]:
+    """The files of the recording that starts at ``path``: ``path``, then the later segments
+    a restarted recorder wrote beside it (``<stem>.1.mcap``, ...). A later segment given
+    itself is read alone."""
+    path = Path(path)
+    out = [path]
+    n = 1
+    while (p := path.with_name(f"{path.name.removesuffix('.mcap')}.{n}.mcap")).exists():
+        out.append(p)
+        n += 1
+    return out
+
+
 @dataclass
 class Recording:
     path: Path
+    segments: list[Path] = field(default_factory=list)  # path and the later files of the run
     config: dict = field(default_factory=dict)
     seeds: dict = field(default_factory=dict)
     channels: dict[str, str] = field(default_factory=dict)  # topic -> schema name
@@ -51,22 +69,51 @@ def raw_messages(f):
             return
 
 
-def iter_messages(path: Path, topics: set[str] | None = None):
-    """(topic, model instance) for every message, decoded with the shared models."""
+def raw_run_messages(path: str | Path):
+    """``raw_messages`` of every segment of the recording at ``path``, in order."""
+    for p in segments(path):
+        with open(p, "rb") as f:
+            yield from raw_messages(f)
+
+
+def iter_messages(path: Path, topics: set[str] | None = None, *, whole_run: bool = True):
+    """(topic, model instance) for every message, decoded with the shared models; of every
+    segment of the run (``whole_run``) or of this one file."""
+    for _schema, channel, message in (raw_run_messages(path) if whole_run
+                                      else _raw_file_messages(path)):
+        t = topic_of(channel.topic)
+        if t is None or (topics is not None and t.suffix not in topics):
+            continue
+        try:
+            yield t.suffix, t.model.model_validate_json(message.data)
+        except ValidationError:  # not a message of ours (the recorder validates: none)
+            continue
+
+
+def _raw_file_messages(path: str | Path):
     with open(path, "rb") as f:
-        for _schema, channel, message in raw_messages(f):
-            t = topic_of(channel.topic)
-            if t is None or (topics is not None and t.suffix not in topics):
-                continue
-            try:
-                yield t.suffix, t.model.model_validate_json(message.data)
-            except ValidationError:  # not a message of ours (the recorder validates: none)
-                continue
+        yield from raw_messages(f)
 
 
-def load(path: str | Path) -> Recording:
+def load(path: str | Path, *, whole_run: bool = True) -> Recording:
+    """The recording at ``path``, its later segments included (``whole_run``; else this one
+    file): the config of the first file that has one, every segment's channels, counts and
+    trials, in order."""
     path = Path(path)
-    rec = Recording(path)
+    rec = Recording(path, segments(path) if whole_run else [path])
+    for p in rec.segments:
+        part = _load_file(p)
+        if not rec.config:
+            rec.config, rec.seeds = part.config, part.seeds
+        for topic, schema in part.channels.items():
+            rec.channels.setdefault(topic, schema)
+        rec.counts.update(part.counts)
+        rec.trials.extend(part.trials)
+    return rec
+
+
+def _load_file(path: Path) -> Recording:
+    rec = Recording(path, [path])
     with open(path, "rb") as f:
         reader = make_reader(f)
         try:
@@ -89,7 +136,8 @@ def load(path: str | Path) -> Recording:
             for schema, channel, _message in raw_messages(f):
                 rec.counts[channel.topic] += 1
                 rec.channels.setdefault(channel.topic, schema.name if schema else "")
-    for suffix, msg in iter_messages(path, None if summary is None else {"plant/trial"}):
+    for suffix, msg in iter_messages(path, None if summary is None else {"plant/trial"},
+                                     whole_run=False):
         if summary is None and suffix == "recorder/meta":
             rec.config, rec.seeds = msg.config, msg.seeds
         if suffix == "plant/trial" and msg.kind == "end":

@@ -110,6 +110,25 @@ def test_until_off_clears_the_profile_average():
     assert build_config("cartpole-irawc", {"stop.average": CLEAR}).stop.average is None
 
 
+def test_a_recording_before_version_5_supervised_what_it_could_and_reads_as_today():
+    """Version 5 added the recorder to the supervised services. A config recorded before,
+    with the default of its day (explorer and learner), is today's default config, so a sweep's
+    finished run is still finished; a list the user chose stays as chosen."""
+    from irl.core.config import RunConfig
+
+    today = build_config("cartpole-irawc")
+    assert today.supervise.processes == ["explorer", "learner", "recorder"]
+    old = today.model_dump(mode="json")
+    old["config_version"] = 4
+    old["supervise"]["processes"] = ["explorer", "learner"]
+    assert RunConfig.from_recorded(old) == today
+    old["supervise"]["processes"] = ["learner"]
+    assert RunConfig.from_recorded(old).supervise.processes == ["learner"]
+    old["config_version"] = 5
+    old["supervise"]["processes"] = ["explorer", "learner"]  # chosen today: kept
+    assert RunConfig.from_recorded(old).supervise.processes == ["explorer", "learner"]
+
+
 def test_a_recording_before_version_4_without_minibatch_meant_32():
     """The default minibatch became Table 7.2's per-sample loop (1) in config_version 4: a
     recorded config of an earlier version that left it unset ran with 32, and replays so."""

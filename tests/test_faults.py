@@ -208,3 +208,57 @@ def test_supervisor_gives_up_past_the_limit(tmp_path):
         "recorder", "learner", "explorer", "plant"}
     assert [(e.process, e.kind) for e in ev if e.kind != "started"] == [
         ("explorer", "died"), ("explorer", "gave_up")]
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_recorder_killed_is_restarted_into_the_next_file_read_as_one(tmp_path):
+    """The supervisor restarts a dead recorder, which goes on in ``<run>.1.mcap``; the two
+    files read as one recording. Lost: what was published while no recorder ran (measured);
+    the supervisor's own events of the death are held and recorded once it is back."""
+    from irl.services import recordings
+    from irl.tools import replay
+
+    res, t_kill, msgs = _run_with_kill(tmp_path, "kill-recorder", "recorder", 14.0, 5.0)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    base = tmp_path / "kill-recorder.mcap"
+    assert res.recording == base
+    assert recordings.segments(base) == [base, tmp_path / "kill-recorder.1.mcap"]
+    # The first file's recorder was killed (the file is read as far as it is intact); the
+    # second's was stopped cleanly and finished it.
+    assert (tmp_path / "kill-recorder.1.mcap").read_bytes().endswith(b"\x89MCAP0\r\n")
+    rec = recordings.load(base)
+    assert rec.segments == recordings.segments(base)
+    parts = [recordings.load(p, whole_run=False) for p in rec.segments]
+    assert recordings.load(rec.segments[1]).segments == [rec.segments[1]]  # a later one alone
+    assert rec.counts == parts[0].counts + parts[1].counts
+    assert rec.config["run_id"] == "kill-recorder"
+    assert "1 later segment(s), read as one: kill-recorder.1.mcap" in replay.summary_text(rec)
+
+    ev = _events(msgs, "recorder")
+    assert [(e.kind, e.restart_count) for e in ev] == [("died", 0), ("restarted", 1)]
+    assert ev[0].exit_code == -signal.SIGKILL
+    assert ev[0].wall_time < ev[1].wall_time  # held, but stamped when it happened
+    assert [e.kind for e in res.process_events if e.process == "recorder"] == [
+        "started", "died", "restarted"]
+
+    # What was lost: the states published while no recorder ran, in one gap of the plant's seq.
+    states = msgs["plant/state"]
+    seqs = [s.seq for s in states]
+    assert seqs == sorted(set(seqs)) and seqs[0] == 0
+    gaps = [(a, b) for a, b in zip(seqs, seqs[1:], strict=False) if b != a + 1]
+    assert len(gaps) == 1
+    lost = gaps[0][1] - gaps[0][0] - 1
+    down = ev[1].downtime_s
+    assert lost <= (down + 1.0) / DT  # no more than the recorder's downtime and a flush
+    # Control did not notice.
+    misses = states[-1].deadline_misses
+    assert misses <= 1, misses
+    # The learner did not lose any: its store has every transition the explorer sent.
+    stored = read_transitions(store_dir_of(base) / TRANSITIONS)
+    sent = max(t.seq for t in msgs["explorer/transition"]) + 1
+    assert [t.seq for t in stored] == list(range(sent))
+    print(f"\nrecorder kill -9: restarted into kill-recorder.1.mcap, down {down:.2f} s; "
+          f"{lost} states not recorded ({lost * DT:.1f} s of control); deadline misses "
+          f"{misses} of {seqs[-1] + 1} states; the learner's store holds {len(stored)} of "
+          f"{sent} transitions sent")

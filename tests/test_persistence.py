@@ -106,11 +106,13 @@ def test_learner_killed_mid_run_loses_nothing_and_stays_exact(tmp_path):
 
 @pytest.fixture(scope="module")
 def killed_recorder(tmp_path_factory):
-    """A realtime run whose recorder gets SIGKILL 6 s into control."""
+    """A realtime run whose recorder gets SIGKILL 6 s into control, unsupervised (the
+    supervisor would restart it: ``tests/test_faults.py``), so that its file is the run's."""
     tmp = tmp_path_factory.mktemp("rkill")
     cmd = [sys.executable, "-m", "irl.tools", "launch", "--profile", "cartpole-rawc",
            "--clock", "realtime", "--duration", "60", "--until", "off", "--trials", "100000",
-           "--run-id", "rkill", "--recordings", str(tmp), "--base-port", str(free_port_block())]
+           "--run-id", "rkill", "--recordings", str(tmp), "--base-port", str(free_port_block()),
+           "--set", "supervise.enabled=false"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         _wait(lambda: (tmp / "rkill.mcap").exists(), 60, "the recording")

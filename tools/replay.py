@@ -22,13 +22,16 @@ from irl.services.recordings import (
     RecordingError,
     check_header,
     check_recording,
-    raw_messages,
+    raw_run_messages,
 )
 from irl.tools.thesis import threshold
 
 
 def summary_text(rec: Recording) -> str:
     lines = [f"recording {rec.path}"]
+    if len(rec.segments) > 1:  # a restarted recorder went on in a file of its own
+        lines.append(f"  and {len(rec.segments) - 1} later segment(s), read as one: "
+                     + ", ".join(p.name for p in rec.segments[1:]))
     cfg = rec.config
     if cfg:
         a = cfg.get("algorithm", {})
@@ -266,28 +269,27 @@ def publish(path: str | Path, *, speed: float = 1.0, run_id: str | None = None,
             time.sleep(1.0)  # let the peer links form
         t0 = first = None
         last_shown = time.monotonic()
-        with open(path, "rb") as f:
-            for _schema, channel, message in raw_messages(f):
-                t = topic_of(channel.topic)
-                if t is None or (topics is not None and t.suffix not in topics):
-                    continue
-                if first is None:
-                    t0, first = time.monotonic(), message.log_time
-                elif speed > 0:
-                    due = t0 + (message.log_time - first) / 1e9 / speed
-                    while (left := due - time.monotonic()) > 0:
-                        time.sleep(min(left, 0.05))
-                data = json.loads(message.data)
-                data["run_id"] = new.run_id
-                payload = json.dumps(data).encode()
-                bus.put(t.suffix, payload)
-                if viewer is not None:
-                    viewer.feed(channel.topic.replace(f"/{cfg.run_id}/", f"/{new.run_id}/", 1),
-                                payload, t.model.model_validate(data), time.time_ns())
-                sent += 1
-                if time.monotonic() - last_shown > 2.0:
-                    last_shown = time.monotonic()
-                    print(f"published {sent}/{total} messages", file=out, flush=True)
+        for _schema, channel, message in raw_run_messages(path):  # every segment, in order
+            t = topic_of(channel.topic)
+            if t is None or (topics is not None and t.suffix not in topics):
+                continue
+            if first is None:
+                t0, first = time.monotonic(), message.log_time
+            elif speed > 0:
+                due = t0 + (message.log_time - first) / 1e9 / speed
+                while (left := due - time.monotonic()) > 0:
+                    time.sleep(min(left, 0.05))
+            data = json.loads(message.data)
+            data["run_id"] = new.run_id
+            payload = json.dumps(data).encode()
+            bus.put(t.suffix, payload)
+            if viewer is not None:
+                viewer.feed(channel.topic.replace(f"/{cfg.run_id}/", f"/{new.run_id}/", 1),
+                            payload, t.model.model_validate(data), time.time_ns())
+            sent += 1
+            if time.monotonic() - last_shown > 2.0:
+                last_shown = time.monotonic()
+                print(f"published {sent}/{total} messages", file=out, flush=True)
         time.sleep(0.2)  # let the last ones leave before the session closes
     finally:
         if viewer is not None:
