@@ -462,6 +462,11 @@ class PersistConfig(_Strict):
     resume: str | None = Field(
         None, description="an MCAP recording whose database and last weights this run starts from"
     )
+    fsync_period_s: float | None = Field(
+        1.0, ge=0, description="learner: the store's transitions reach the disk (fsync) within "
+        "this [s] of their write (0: each one; None: never, the OS's write-back); checkpoints "
+        "are fsynced before they replace the last one (docs/reliability.md, power cuts)"
+    )
 
 
 class RecordConfig(_Strict):
@@ -474,6 +479,11 @@ class RecordConfig(_Strict):
         "learner's other versions are relearned from the transitions bit for bit, "
         "irl.services.restore.relearn). Realtime records every version whatever N: its "
         "learner's weights depend on timing and cannot be relearned"
+    )
+    fsync_period_s: float | None = Field(
+        1.0, ge=0, description="the MCAP file reaches the disk (fsync) within this [s] of a "
+        "chunk's write; chunks are written every 0.5 s (0: each chunk; None: never, the OS's "
+        "write-back)"
     )
     view: bool = Field(
         True, description="also the views' channels, derived from the states and trial ends "

@@ -67,6 +67,7 @@ def run(cfg: RunConfig) -> None:
                 Learner(cfg, bus, inbox, store, log).run(stop)
             finally:
                 store.close()
+                log.info("store: %s", store.sync)
     finally:
         bus.close()
 
@@ -191,6 +192,7 @@ class Learner:
         """Each transition with its step's whole intensity, then the weights; on stop, the
         transitions still queued first."""
         while not (stop() and self.inbox.q.empty()):
+            self.store.sync_due()
             msg = self.inbox.get(TransitionMsg, self.cfg.run_id, timeout=0.2)
             batch = self.accept(msg) if msg is not None else []
             if not batch:
@@ -206,6 +208,7 @@ class Learner:
         """The internal loop in minibatch chunks between messages; a new transition publishes
         the weights reached so far and drops the rest of the superseded step's work."""
         while not stop():
+            self.store.sync_due()
             msg = self.inbox.get(TransitionMsg, self.cfg.run_id,
                                  timeout=0 if self.owed else 0.2)
             if msg is None:

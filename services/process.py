@@ -89,6 +89,49 @@ class GcPauses:
                 f"{self.longest * 1e3:.2f} ms")
 
 
+class Fsync:
+    """The fsync policy of one file (``persist.fsync_period_s``, ``record.fsync_period_s``):
+    what was written to it reaches the disk within ``period_s`` (0: at every write; None:
+    never, the OS's own write-back). A write only marks the file dirty; ``due`` (called at
+    each write and from the owner's loop, at most ``poll_s`` apart) fsyncs once the oldest
+    unsynced write is ``period_s`` old. So a power cut loses at most the writes of the last
+    ``period_s`` plus one loop and one fsync, on top of what the owner had not yet written
+    (the recorder's chunk in progress); ``str`` says what was measured, for the stop's log."""
+
+    def __init__(self, f, period_s: float | None) -> None:
+        self.f, self.period_s = f, period_s
+        self.dirty_since: float | None = None  # monotonic time of the oldest unsynced write
+        self.count, self.longest_wait, self.longest_sync = 0, 0.0, 0.0
+        self.total_sync = 0.0
+
+    def written(self) -> None:
+        if self.period_s is not None and self.dirty_since is None:
+            self.dirty_since = time.monotonic()
+        self.due()
+
+    def due(self, *, force: bool = False) -> None:
+        if self.dirty_since is None:
+            return
+        now = time.monotonic()
+        if force or now - self.dirty_since >= self.period_s:
+            self.f.flush()
+            os.fsync(self.f.fileno())
+            done = time.monotonic()
+            self.count += 1
+            self.longest_wait = max(self.longest_wait, done - self.dirty_since)
+            self.longest_sync = max(self.longest_sync, done - now)
+            self.total_sync += done - now
+            self.dirty_since = None
+
+    def __str__(self) -> str:
+        if self.period_s is None:
+            return "no fsync (fsync_period_s unset): a power cut loses what the OS had not written"
+        mean = self.total_sync / self.count if self.count else 0.0
+        return (f"{self.count} fsyncs every {self.period_s:g} s at most; a write waited at "
+                f"most {self.longest_wait:.3f} s for its fsync; an fsync took "
+                f"{mean * 1e3:.2f} ms on average, at most {self.longest_sync * 1e3:.2f} ms")
+
+
 def setup_logging(process: str) -> logging.Logger:
     logging.basicConfig(
         level=logging.INFO, stream=sys.stderr,

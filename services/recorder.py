@@ -32,7 +32,7 @@ from irl.core.config import RunConfig
 from irl.core.seeding import derive_seeds
 from irl.messages import TOPICS, PolicyWeights, key, topic_of
 from irl.services.bus import Bus
-from irl.services.process import StopFlag, raise_priority, setup_logging
+from irl.services.process import Fsync, StopFlag, raise_priority, setup_logging
 from irl.services.view import VIEW_CHANNELS, RunView
 
 FLUSH_PERIOD_S = 0.5
@@ -89,6 +89,8 @@ class McapRecording:
         self.seq: dict[int, int] = {}
         self.count = 0
         self.last_flush = time.monotonic()
+        self._flushed = 0  # messages in the chunks written so far
+        self.sync = Fsync(self.f, cfg.record.fsync_period_s)  # to the disk within its period
 
     def write(self, key_expr: str, payload: bytes, publish_ns: int) -> None:
         ch = self.channels[key_expr]
@@ -118,9 +120,14 @@ class McapRecording:
     def flush(self) -> None:
         self.w.flush()
         self.last_flush = time.monotonic()
+        if self.count > self._flushed:  # a chunk went to the file (an empty one is not written)
+            self._flushed = self.count
+            self.sync.written()
 
     def finish(self) -> None:
         self.w.finish()
+        self.sync.written()
+        self.sync.due(force=True)
         self.f.close()
 
 
@@ -197,6 +204,7 @@ def run(cfg: RunConfig) -> None:
                     last_valid = time.monotonic()
             if rec.count and time.monotonic() - rec.last_flush >= FLUSH_PERIOD_S:
                 rec.flush()
+            rec.sync.due()
             # Drain: after the stop request, record while messages come; stop once none has
             # come for a moment, or after DRAIN_MAX_S (a foreign publisher must not keep us).
             if stop():
@@ -213,3 +221,4 @@ def run(cfg: RunConfig) -> None:
             live.close()
         bus.close()
         log.info("wrote %d messages to %s", rec.count, path)
+        log.info("file: %s", rec.sync)

@@ -135,8 +135,10 @@ def _read_legacy(path: Path) -> list[TransitionMsg]:
 
 
 def write_checkpoint(path: Path, algo: Algorithm, *, lines: int, version_base: int,
-                     seqs: dict[str, int]) -> None:
-    """``algo.state_dict()`` and the header into ``path`` (a temporary file, then renamed)."""
+                     seqs: dict[str, int], fsync: bool = False) -> None:
+    """``algo.state_dict()`` and the header into ``path`` (a temporary file, then renamed;
+    with ``fsync`` the file is on the disk before it replaces the last, and the rename after:
+    a power cut leaves the old checkpoint or the new one, never a torn one)."""
     import torch
 
     state = algo.state_dict()
@@ -155,7 +157,16 @@ def write_checkpoint(path: Path, algo: Algorithm, *, lines: int, version_base: i
         for k, v in {HEADER: np.array(json.dumps(header)), **arrays}.items():
             with z.open(k + ".npy", "w", force_zip64=True) as member:
                 np.lib.format.write_array(member, v, allow_pickle=False)
+    if fsync:
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
     os.replace(tmp, path)
+    if fsync:
+        fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -256,21 +267,32 @@ class LearnerStore:
         if legacy.exists() and not path.exists():  # an older irl's store: into the binary form
             write_log(path, _first_of_each_step(_read_legacy(legacy)), cfg.plant.dt)
             legacy.unlink()
-        self._log = TransitionLog(path, cfg.plant.dt)  # a torn last record is cut off first
+        fsync = cfg.persist.fsync_period_s
+        # A torn last record is cut off first.
+        self._log = TransitionLog(path, cfg.plant.dt, fsync_period_s=fsync)
         self.transitions = _first_of_each_step(self._log.messages)
         self.lines = len(self.transitions)  # records, once duplicates are rewritten away
         if self.lines != len(self._log.messages):  # duplicates: rewrite without them
             self._log.close()
             write_log(path, self.transitions, cfg.plant.dt)
-            self._log = TransitionLog(path, cfg.plant.dt)
+            self._log = TransitionLog(path, cfg.plant.dt, fsync_period_s=fsync)
 
     def append(self, m: TransitionMsg) -> None:
         self._log.append(m)  # flushed: in the OS's hands, it survives the process's death
         self.lines += 1
 
+    def sync_due(self) -> None:
+        """From the learner's loop: the fsync of what was appended, once its period is up."""
+        self._log.sync.due()
+
+    @property
+    def sync(self):
+        return self._log.sync
+
     def checkpoint(self, algo: Algorithm, version_base: int, seqs: dict[str, int]) -> None:
         write_checkpoint(self.dir / CHECKPOINT, algo, lines=self.lines,
-                         version_base=version_base, seqs=seqs)
+                         version_base=version_base, seqs=seqs,
+                         fsync=self.cfg.persist.fsync_period_s is not None)
 
     def load_checkpoint(self, cfg: RunConfig | None = None) -> Checkpoint | None:
         """The store's checkpoint, for a run of ``cfg`` (the store's own run by default)."""

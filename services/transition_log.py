@@ -322,10 +322,14 @@ def write_log(path: Path, messages: list[TransitionMsg], dt: float) -> None:
 
 class TransitionLog:
     """A log open for appending: what it held (``messages``, a torn tail cut off first), and
-    ``append``, flushed to the OS at once (it survives the process's death). The header is
-    written with the first record, from its run id and shapes."""
+    ``append``, flushed to the OS at once (it survives the process's death) and fsynced within
+    ``fsync_period_s`` (``sync``: a power cut). The header is written with the first record,
+    from its run id and shapes."""
 
-    def __init__(self, path: Path, dt: float, *, fresh: bool = False) -> None:
+    def __init__(self, path: Path, dt: float, *, fresh: bool = False,
+                 fsync_period_s: float | None = None) -> None:
+        from irl.services.process import Fsync
+
         self.path, self.dt = Path(path), dt
         d = Decoded(None, [], 0, 0) if fresh else read_log(self.path)
         if d.torn:
@@ -334,6 +338,7 @@ class TransitionLog:
         self.messages, self.torn_bytes = d.messages, d.size - d.good
         self.encoder = Encoder(d.header, d.prev) if d.header is not None else None
         self._f = open(self.path, "wb" if fresh else "ab")  # noqa: SIM115 - closed in close()
+        self.sync = Fsync(self._f, fsync_period_s)  # to the disk within its period
 
     def append(self, m: TransitionMsg) -> None:
         if self.encoder is None:
@@ -342,8 +347,10 @@ class TransitionLog:
             self.encoder = Encoder(header)
         self._f.write(self.encoder.encode(m))
         self._f.flush()
+        self.sync.written()
 
     def close(self) -> None:
+        self.sync.due(force=True)
         self._f.close()
 
     def __enter__(self) -> TransitionLog:
