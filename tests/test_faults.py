@@ -5,6 +5,7 @@ docs/reliability.md (``python -m pytest -m realtime tests/test_faults.py -s``)."
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import threading
@@ -219,7 +220,7 @@ def test_recorder_killed_is_restarted_into_the_next_file_read_as_one(tmp_path):
     from irl.services import recordings
     from irl.tools import replay
 
-    res, t_kill, msgs = _run_with_kill(tmp_path, "kill-recorder", "recorder", 14.0, 5.0)
+    res, _, msgs = _run_with_kill(tmp_path, "kill-recorder", "recorder", 14.0, 5.0)
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     base = tmp_path / "kill-recorder.mcap"
     assert res.recording == base
@@ -246,7 +247,7 @@ def test_recorder_killed_is_restarted_into_the_next_file_read_as_one(tmp_path):
     states = msgs["plant/state"]
     seqs = [s.seq for s in states]
     assert seqs == sorted(set(seqs)) and seqs[0] == 0
-    gaps = [(a, b) for a, b in zip(seqs, seqs[1:], strict=False) if b != a + 1]
+    gaps = [(a, b) for a, b in itertools.pairwise(seqs) if b != a + 1]
     assert len(gaps) == 1
     lost = gaps[0][1] - gaps[0][0] - 1
     down = ev[1].downtime_s
@@ -262,3 +263,54 @@ def test_recorder_killed_is_restarted_into_the_next_file_read_as_one(tmp_path):
           f"{lost} states not recorded ({lost * DT:.1f} s of control); deadline misses "
           f"{misses} of {seqs[-1] + 1} states; the learner's store holds {len(stored)} of "
           f"{sent} transitions sent")
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_plant_killed_the_run_stops_safely_and_keeps_everything(tmp_path):
+    """A dead plant is the run's end (nothing restarts it: a real plant's own controller or
+    its safety chain takes over). What the run must do, and does: send nothing unasked (no
+    action without a state, none after the plant's last), stop the others in order, finish the
+    MCAP, keep every transition in the learner's store, and say so in one line."""
+    from irl.services import recordings
+
+    run_id = "kill-plant"
+    cfg = launch_config(tmp_path, run_id, **{
+        "clock": "realtime", "stop.duration_s": 30.0, "stop.trials": CLEAR,
+        "stop.average": CLEAR})
+    killer = Killer(tmp_path, run_id, "plant", 5.0)
+    killer.start()
+    t0 = time.time()
+    with pytest.raises(RuntimeError) as e:
+        launch(cfg, quiet=True)
+    stopped_in = time.time() - killer.killed_at
+    killer.join(5)
+    assert str(e.value).startswith("processes failed: {'plant': -9}; see "), e.value
+    assert "\n" not in str(e.value)
+    for service in ("explorer", "learner", "recorder"):
+        assert _pid_of(service, tmp_path) is None, service
+
+    path = tmp_path / f"{run_id}.mcap"
+    assert path.read_bytes().endswith(b"\x89MCAP0\r\n")  # finished by its recorder
+    msgs: dict[str, list] = {}
+    for topic, m in iter_messages(path):
+        msgs.setdefault(topic, []).append(m)
+    states, actions = msgs["plant/state"], msgs["explorer/action"]
+    last_state = max(s.wall_time for s in states)
+    assert last_state < killer.killed_at + 0.05
+    # Nothing unasked: each action answers a recorded state, none comes after the last one.
+    asked = {s.step for s in states}
+    assert {a.step for a in actions} <= asked
+    assert max(a.wall_time for a in actions) < killer.killed_at + 0.05
+    # The learner's store holds every recorded transition, once.
+    stored = read_transitions(store_dir_of(path) / TRANSITIONS)
+    assert [t.seq for t in stored] == [t.seq for t in msgs["explorer/transition"]]
+    # The trial in progress has its start and no end: it was cut, not finished.
+    trials = msgs["plant/trial"]
+    cut = max(t.trial for t in trials)
+    assert [t.kind for t in trials if t.trial == cut] == ["start"]
+    assert all(t.trial < cut for t in recordings.load(path).trials)
+    print(f"\nplant kill -9 {killer.killed_at - t0:.1f} s into the launch: the last state "
+          f"{1e3 * (killer.killed_at - last_state):.0f} ms before the kill, no action after "
+          f"it; the others stopped and the MCAP finished {stopped_in:.1f} s after the kill; "
+          f"{len(stored)} transitions stored = recorded; trial {cut} cut (start, no end)")
