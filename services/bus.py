@@ -18,7 +18,7 @@ import logging
 import queue
 import re
 import time
-from collections import Counter
+from collections import Counter, deque
 from pathlib import Path
 from typing import TypeVar
 
@@ -209,6 +209,7 @@ class Bus:
         self._subs: list[zenoh.Subscriber] = []
         self._token: zenoh.LivelinessToken | None = None
         self._last: dict[str, bytes] = {}  # newest payload of each topic served by serve_latest
+        self._recent: dict[str, deque[tuple[int, bytes]]] = {}  # of topics by serve_recent
         self._queryables: list[zenoh.Queryable] = []
 
     # -- publishing -------------------------------------------------------------------------
@@ -232,7 +233,10 @@ class Bus:
             wall_time=time.time() if wall_time is None else wall_time, **fields,
         )
         self._seq[suffix] += 1
-        self.put(suffix, msg.model_dump_json().encode())
+        payload = msg.model_dump_json().encode()
+        if (recent := self._recent.get(suffix)) is not None:
+            recent.append((msg.seq, payload))
+        self.put(suffix, payload)
         return msg
 
     def put(self, suffix: str, payload: bytes) -> None:
@@ -264,6 +268,37 @@ class Bus:
                 query.reply(k, payload, encoding=enc)
 
         self._queryables.append(self.session.declare_queryable(k, reply))
+
+    def serve_recent(self, suffix: str, keep: int) -> None:
+        """Keep the last ``keep`` messages this process publishes on the topic and answer a
+        query for a range of their sequence numbers (``<key>?from=A;to=B``, B excluded), so a
+        subscriber that missed some (a cut link, a lease that expired) can ask again
+        (``get_range``)."""
+        recent = self._recent[suffix] = deque(maxlen=keep)
+        k = key(self.run_id, suffix)
+        enc = zenoh.Encoding.APPLICATION_JSON.with_schema(TOPICS[suffix].schema)
+
+        def reply(query: zenoh.Query) -> None:  # bytes already held: nothing blocks here
+            try:
+                lo, hi = int(query.parameters.get("from")), int(query.parameters.get("to"))
+            except (TypeError, ValueError):
+                return  # not a range query (a foreign or malformed one): no answer
+            for seq, payload in list(recent):  # a copy: the publisher appends meanwhile
+                if lo <= seq < hi:
+                    query.reply(k, payload, encoding=enc)
+
+        self._queryables.append(self.session.declare_queryable(k, reply))
+
+    def get_range(self, suffix: str, lo: int, hi: int, timeout: float = 2.0) -> list[bytes]:
+        """The payloads with seq in [lo, hi) that another process's ``serve_recent`` still
+        holds, of the topic's schema and version (to be validated as any received message)."""
+        out = []
+        # Every reply has the same key: Zenoh's default consolidation would keep one of them.
+        for r in self.session.get(f"{key(self.run_id, suffix)}?from={lo};to={hi}",
+                                  consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout):
+            if r.ok is not None and str(r.ok.encoding) == TOPICS[suffix].encoding:
+                out.append(r.ok.payload.to_bytes())
+        return out
 
     def get_latest(self, suffix: str, timeout: float = 1.0) -> bytes | None:
         """The newest payload of a topic served by another process's ``serve_latest``."""

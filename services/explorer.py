@@ -37,6 +37,10 @@ from irl.services.process import (
     setup_logging,
 )
 
+# The transitions kept for a learner to ask again (``Bus.serve_recent``): 2 000 s of the
+# thesis's 0.1 s period, 20 s at 1 kHz; about 12 MB of JSON at the cart-pole's size.
+RESEND_KEEP = 20_000
+
 
 def run(cfg: RunConfig) -> None:
     log = setup_logging("explorer")
@@ -49,6 +53,8 @@ def run(cfg: RunConfig) -> None:
     bus = Bus(cfg, "explorer")
     states = bus.subscribe("plant/state")
     weights = bus.subscribe("learner/weights")
+    # A learner that missed transitions (a cut link, an expired lease) asks for them again.
+    bus.serve_recent("explorer/transition", RESEND_KEEP)
     live = bus.watch_alive()
     try:
         if bus.wait_alive(["recorder", "learner"], timeout=60, stop=stop):

@@ -91,21 +91,31 @@ def _mcap_transitions(cfg: RunConfig, seqs: dict[str, int] | None = None) -> lis
     return out
 
 
-def _fill_gap(cfg: RunConfig, steps: set[int], lo: int, hi: int, log) -> list[TransitionMsg]:
-    """Transitions with seq in [lo, hi) that did not arrive: from the MCAP, once it has them
-    (the recorder flushes every FLUSH_PERIOD_S); gives up after a few seconds."""
+def _fill_gap(cfg: RunConfig, bus: Bus, inbox: Inbox, steps: set[int], lo: int, hi: int,
+              log) -> list[TransitionMsg]:
+    """Transitions with seq in [lo, hi) that did not arrive: asked of the explorer again
+    (``Bus.serve_recent``: it keeps the last ones it sent), then, for any it no longer has,
+    from the MCAP once it has them (the recorder flushes every FLUSH_PERIOD_S); gives up after
+    a few seconds. Every one is validated as a received message is."""
+    got: dict[int, TransitionMsg] = {}
+    for payload in bus.get_range("explorer/transition", lo, hi):
+        m = inbox.decode(payload, TransitionMsg, cfg.run_id)
+        if m is not None and lo <= m.seq < hi and m.step not in steps:
+            got[m.seq] = m
+    from_explorer = len(got)
     deadline = time.monotonic() + 6 * FLUSH_PERIOD_S + 1.0
-    while True:
-        got = {m.seq: m for m in _mcap_transitions(cfg)
-               if lo <= m.seq < hi and m.step not in steps}
+    while len(got) < hi - lo:
+        got |= {m.seq: m for m in _mcap_transitions(cfg)
+                if lo <= m.seq < hi and m.step not in steps and m.seq not in got}
         if len(got) == hi - lo or time.monotonic() > deadline:
             break
         time.sleep(FLUSH_PERIOD_S / 2)
     if len(got) < hi - lo:
-        log.warning("transitions seq %d..%d: %d not found in the recording", lo, hi - 1,
-                    hi - lo - len(got))
+        log.warning("transitions seq %d..%d: %d not found at the explorer or in the recording",
+                    lo, hi - 1, hi - lo - len(got))
     elif got:
-        log.info("backfilled %d transitions from the recording", len(got))
+        log.info("backfilled %d transitions: %d from the explorer, %d from the recording",
+                 len(got), from_explorer, len(got) - from_explorer)
     return sorted(got.values(), key=lambda m: m.seq)
 
 
@@ -249,7 +259,8 @@ class Learner:
             return []
         batch = []
         if msg.seq > self.last_seq + 1:  # some never arrived: the recording has them
-            for m in _fill_gap(self.cfg, self.steps, self.last_seq + 1, msg.seq, self.log):
+            for m in _fill_gap(self.cfg, self.bus, self.inbox, self.steps, self.last_seq + 1,
+                               msg.seq, self.log):
                 if (t := self.build.transition(m)) is not None:
                     batch.append((m, t))
                 else:

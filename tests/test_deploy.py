@@ -185,11 +185,8 @@ def test_run_through_a_router_equals_the_embedded_default(tmp_path):
     assert got == as_tuples([_Msg(t) for t in run_lockstep(cfg, keep_transitions=True).transitions])
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "intermittent (3 of about 8 full-suite runs on 2026-12-13): after the router test in the same "
-    "session, a service sometimes does not come up within the plant's 60 s; alone it passes in "
-    "7 s. Not yet understood; the failure prints every service's stderr."))
-def test_the_across_hosts_recipe(tmp_path):
+@pytest.mark.parametrize("late_explorer", [False, True], ids=["together", "late-explorer"])
+def test_the_across_hosts_recipe(tmp_path, late_explorer):
     """README "Across hosts", on one host: make-certs.sh into the default place, the TLS
     router with access control, and one `irl service` per process, each with the run options
     and config_dir (a certificate and config file of its own), run from a directory laid out
@@ -208,7 +205,21 @@ def test_the_across_hosts_recipe(tmp_path):
                                 text=True)
 
     with router_process(Path("deploy/zenoh/tls/router.json5"), cwd=root):
-        procs = {p: service(p) for p in ("recorder", "learner", "explorer", "plant")}
+        procs = {p: service(p) for p in ("recorder", "learner")}
+        if late_explorer:
+            # The learner's first weights go out before the explorer subscribes: it must ask
+            # the learner's queryable for them (Bus.get_latest), through the router's access
+            # control. Before the router allowed declare_queryable this never came up, and
+            # the plant gave up after its 60 s: the across-hosts test's intermittent failure
+            # (it happened whenever the learner beat the explorer to it).
+            text = (root / "deploy/zenoh/tls/launcher.json5").read_text()
+            sub = zenoh.open(zenoh.Config.from_json5(  # its certificates, from here
+                text.replace(CERTS_IN_FILES, str(root / CERTS_IN_FILES))))
+            got = threading.Event()
+            sub.declare_subscriber("irl/hosts1/learner/weights", lambda _s: got.set())
+            assert got.wait(90), "the learner published no weights"
+            sub.close()
+        procs |= {p: service(p) for p in ("explorer", "plant")}
         try:
             rc = procs["plant"].wait(120)
         finally:
