@@ -170,3 +170,40 @@ def test_control_on_host_a_does_not_depend_on_host_b(split_run):
     assert misses == 0, plant_log[-1500:]
     assert sent - len(stored) == 0, f"{sent - len(stored)} transitions never reached the learner"
     assert all(r[1] == 0 and r[4] == 0 for r in rows), rows
+
+
+def test_the_embedded_default_refuses_another_host(tmp_path):
+    """The embedded mesh (the default, no config files) listens on loopback only: from another
+    network namespace, its ports refuse a connection; from this one they accept it."""
+    import socket
+
+    from irl.services.bus import Bus
+    from tests.conftest import launch_config
+
+    cfg = launch_config(tmp_path, "lo1")
+    assert cfg.zenoh.host == "127.0.0.1" and cfg.zenoh.config_dir is None
+    bus = Bus(cfg, "recorder")  # listens on the recorder's port of the block
+    port = cfg.zenoh.base_port
+    probe = ("import socket, sys\n"
+             "try:\n"
+             "    socket.create_connection((sys.argv[1], int(sys.argv[2])), timeout=3).close()\n"
+             "    print('connected')\n"
+             "except OSError as e:\n"
+             "    print(type(e).__name__)")
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=3):
+            pass  # this host: accepted
+        with netns.TwoHosts() as net:
+            # Host B reaches this namespace at its veth's far end, b.peer.
+            out = subprocess.run(net.b.cmd([sys.executable, "-c", probe, net.b.peer, str(port)]),
+                                 capture_output=True, text=True, timeout=30).stdout.strip()
+            assert out == "ConnectionRefusedError", out
+            # ... and the probe itself can connect there: a listener on b.peer accepts it.
+            with socket.create_server((net.b.peer, 0)) as srv:
+                out = subprocess.run(
+                    net.b.cmd([sys.executable, "-c", probe, net.b.peer,
+                               str(srv.getsockname()[1])]),
+                    capture_output=True, text=True, timeout=30).stdout.strip()
+            assert out == "connected", out
+    finally:
+        bus.close()
