@@ -167,6 +167,9 @@ def test_control_on_host_a_does_not_depend_on_host_b(split_run):
     print("|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r[0]} | {r[1]} | {r[2]:.2f} s | {r[3]:.2f} s | {r[4]} | {r[5]} |")
+    for who, what in (("learner", "store: "), ("recorder", "file: ")):  # the fsync bound
+        line = next(ln for ln in (tmp / f"{who}.log").read_text().splitlines() if what in ln)
+        print(f"{who} {line.split(what, 1)[1]}")
     assert misses == 0, plant_log[-1500:]
     assert sent - len(stored) == 0, f"{sent - len(stored)} transitions never reached the learner"
     assert all(r[1] == 0 and r[4] == 0 for r in rows), rows
