@@ -30,8 +30,8 @@ from mcap.writer import CompressionType, Writer
 
 from irl.core.config import RunConfig
 from irl.core.seeding import derive_seeds
-from irl.messages import TOPICS, PolicyWeights, key, topic_of
-from irl.services.bus import Bus
+from irl.messages import TOPICS, PolicyWeights, TransitionMsg, key, topic_of
+from irl.services.bus import Bus, Inbox
 from irl.services.process import Fsync, StopFlag, raise_priority, setup_logging
 from irl.services.view import VIEW_CHANNELS, RunView
 
@@ -156,6 +156,47 @@ class WeightsFilter:
             self.held = None
 
 
+class TransitionGaps:
+    """Transitions that did not reach us (a restart, our host cut off from the router past
+    Zenoh's lease) are asked of the explorer again (``Bus.serve_recent``: it keeps its last
+    ones) and recorded late, so the file keeps the transitions the learner learned. Found by
+    the explorer's ``seq``: a jump past the last one seen is a gap; a smaller one a restarted
+    explorer, whose seq starts again at 0. A restarted recorder starts from the last seq of
+    the run's earlier files."""
+
+    def __init__(self, cfg: RunConfig, bus: Bus, inbox: Inbox, log) -> None:
+        self.cfg, self.bus, self.inbox, self.log = cfg, bus, inbox, log
+        self.last = -1
+        from irl.services.recordings import iter_messages
+        from irl.services.store import run_files
+
+        for path in run_files(cfg)[:-1]:  # the earlier segments, not the one we write
+            for _t, m in iter_messages(path, {"explorer/transition"}, whole_run=False):
+                self.last = max(self.last, m.seq)
+
+    def missed(self, msg) -> list[tuple[bytes, TransitionMsg]]:
+        """The transitions between the last one seen and ``msg``, as the explorer still has
+        them, validated like any received message."""
+        if not isinstance(msg, TransitionMsg):
+            return []
+        lo = self.last + 1
+        if msg.seq < lo:  # sent twice, or a restarted explorer's seq from 0 again
+            if msg.seq == 0:
+                self.last = 0
+            return []
+        self.last = msg.seq
+        if msg.seq == lo:  # the next one: no gap
+            return []
+        out = []
+        for payload in self.bus.get_range("explorer/transition", lo, msg.seq):
+            m = self.inbox.decode(payload, TransitionMsg, self.cfg.run_id)
+            if m is not None and lo <= m.seq < msg.seq:
+                out.append((payload, m))
+        self.log.info("transitions seq %d..%d had not arrived: %d recorded from the "
+                      "explorer", lo, msg.seq - 1, len(out))
+        return sorted(out, key=lambda pm: pm[1].seq)
+
+
 def run(cfg: RunConfig) -> None:
     log = setup_logging("recorder")
     stop = StopFlag()
@@ -169,6 +210,7 @@ def run(cfg: RunConfig) -> None:
     path = segment_path(cfg)
     rec = McapRecording(path, cfg)
     weights = WeightsFilter(cfg)
+    gaps = TransitionGaps(cfg, bus, inbox, log)
     live = None
     if cfg.live.enabled:
         from irl.services.live import LiveView, start_low
@@ -195,6 +237,8 @@ def run(cfg: RunConfig) -> None:
                 # Only valid messages of this run are recorded (the learner rebuilds from the
                 # file, viewers read it): the bytes as they travelled, under their schema.
                 elif (msg := inbox.decode(payload, topic_of(k).model, cfg.run_id)) is not None:
+                    for late, m in gaps.missed(msg):
+                        rec.write(k, late, int(m.wall_time * 1e9))
                     publish_ns = int(msg.wall_time * 1e9)
                     if weights.keep(k, payload, msg, publish_ns):
                         rec.write(k, payload, publish_ns)

@@ -259,6 +259,8 @@ def test_recorder_killed_is_restarted_into_the_next_file_read_as_one(tmp_path):
     stored = read_transitions(store_dir_of(base) / TRANSITIONS)
     sent = max(t.seq for t in msgs["explorer/transition"]) + 1
     assert [t.seq for t in stored] == list(range(sent))
+    # ... nor the recording: the new recorder asked the explorer for those of its downtime.
+    assert sorted(t.seq for t in msgs["explorer/transition"]) == list(range(sent))
     print(f"\nrecorder kill -9: restarted into kill-recorder.1.mcap, down {down:.2f} s; "
           f"{lost} states not recorded ({lost * DT:.1f} s of control); deadline misses "
           f"{misses} of {seqs[-1] + 1} states; the learner's store holds {len(stored)} of "

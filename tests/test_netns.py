@@ -173,6 +173,8 @@ def test_control_on_host_a_does_not_depend_on_host_b(split_run):
     assert misses == 0, plant_log[-1500:]
     assert sent - len(stored) == 0, f"{sent - len(stored)} transitions never reached the learner"
     assert all(r[1] == 0 and r[4] == 0 for r in rows), rows
+    # The recorder asked the explorer too: the file has every transition the learner learned.
+    assert sorted(t.seq for t in trs) == sorted(stored)
 
 
 def test_the_embedded_default_refuses_another_host(tmp_path):

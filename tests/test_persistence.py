@@ -166,6 +166,7 @@ def test_recorder_killed_file_reads_and_recovers(killed_recorder, tmp_path):
     assert 0 <= lost_s < 1.0
 
 
+@pytest.mark.realtime  # a wall-clock test: alone under xdist, as the other timed ones
 def test_replay_publish_keeps_the_timing(killed_recorder, tmp_path):
     path, _ = killed_recorder
     src = tmp_path / "src.mcap"
