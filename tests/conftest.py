@@ -84,3 +84,43 @@ def _wall_clock_tests_run_alone(request):
         if not alone:
             fcntl.flock(gate, fcntl.LOCK_UN)
         yield
+
+
+# -- figures: what a test measured, printed in the run's summary -----------------------------
+# A test that measures (the fault and namespace tests) hands its table to ``figures``; the lines
+# are shown at the end of the run, under xdist too (each worker appends to one file that the
+# controlling process, which set its path before the workers started, prints), so a quiet CI
+# log still reports them.
+FIGURES_ENV = "IRL_TEST_FIGURES"
+
+
+def pytest_configure(config) -> None:
+    if FIGURES_ENV not in os.environ:  # the controlling process (or a run without xdist)
+        fd, path = tempfile.mkstemp(prefix="irl-figures-", suffix=".txt")
+        os.close(fd)
+        os.environ[FIGURES_ENV] = path
+        config._irl_figures = path
+
+
+def pytest_terminal_summary(terminalreporter, config) -> None:
+    path = getattr(config, "_irl_figures", None)
+    if path is None:
+        return
+    text = Path(path).read_text()
+    os.unlink(path)
+    if text:
+        terminalreporter.section("figures measured")
+        for line in text.rstrip("\n").splitlines():
+            terminalreporter.write_line(line)
+
+
+@pytest.fixture
+def figures(request):
+    """``figures(text)``: lines for the run's summary, under this test's name."""
+    def add(text: str) -> None:
+        print(text)
+        with open(os.environ[FIGURES_ENV], "a") as f:
+            fcntl.flock(f, fcntl.LOCK_EX)
+            f.write(f"{request.node.nodeid}:\n" + "".join(
+                f"  {line}\n" for line in text.strip("\n").splitlines()))
+    return add

@@ -93,7 +93,7 @@ def _events(msgs, process: str) -> list:
 
 @pytest.mark.slow
 @pytest.mark.realtime
-def test_learner_killed_control_goes_on_with_the_last_weights(tmp_path):
+def test_learner_killed_control_goes_on_with_the_last_weights(tmp_path, figures):
     res, t_kill, msgs = _run_with_kill(tmp_path, "kill-learner", "learner", 20.0, 6.0)
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     ev = _events(msgs, "learner")
@@ -102,9 +102,9 @@ def test_learner_killed_control_goes_on_with_the_last_weights(tmp_path):
 
     states, actions, weights = msgs["plant/state"], msgs["explorer/action"], msgs["learner/weights"]
     late, t_late = _lateness(states)
-    print(f"\nlearner kill -9: largest state delay {1e3 * late:.1f} ms, "
-          f"{t_late - t_kill:+.2f} s from the kill; misses "
-          f"{[(s.step, round(s.wall_time - t_kill, 2)) for s in states if s.action_missed]}")
+    figures(f"learner kill -9: largest state delay {1e3 * late:.1f} ms, "
+            f"{t_late - t_kill:+.2f} s from the kill; misses "
+            f"{[(s.step, round(s.wall_time - t_kill, 2)) for s in states if s.action_missed]}")
     # Control never missed a deadline and never faulted, through the death and the restart.
     assert not any(s.action_missed or s.fault for s in states)
     assert states[-1].deadline_misses == 0
@@ -140,15 +140,15 @@ def test_learner_killed_control_goes_on_with_the_last_weights(tmp_path):
 
     restarted = ev[1].downtime_s
     lat = np.array([s.action_latency for s in states if s.action_latency is not None])
-    print(f"learner kill -9: restarted, alive after {restarted:.2f} s; first weights "
-          f"{t_back - t_kill:.2f} s after the kill; {len(gap)} actions on version "
-          f"{last_version} meanwhile; deadline misses 0 of {len(states)} states; "
-          f"action latency p99 {1e3 * np.percentile(lat, 99):.2f} ms")
+    figures(f"learner kill -9: restarted, alive after {restarted:.2f} s; first weights "
+            f"{t_back - t_kill:.2f} s after the kill; {len(gap)} actions on version "
+            f"{last_version} meanwhile; deadline misses 0 of {len(states)} states; "
+            f"action latency p99 {1e3 * np.percentile(lat, 99):.2f} ms")
 
 
 @pytest.mark.slow
 @pytest.mark.realtime
-def test_explorer_killed_plant_falls_back_and_resumes(tmp_path):
+def test_explorer_killed_plant_falls_back_and_resumes(tmp_path, figures):
     res, t_kill, msgs = _run_with_kill(tmp_path, "kill-explorer", "explorer", 16.0, 5.0)
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     ev = _events(msgs, "explorer")
@@ -191,10 +191,10 @@ def test_explorer_killed_plant_falls_back_and_resumes(tmp_path):
     assert sum(s.action_missed for s in states) == 1
 
     t_first = new_actions[0].wall_time
-    print(f"\nexplorer kill -9: safe action from {fallback * 1e3:.0f} ms after the kill "
-          f"(fault state {1e3 * (f.wall_time - t_kill):.0f} ms after); restarted, alive after "
-          f"{ev[1].downtime_s:.2f} s; first action {t_first - t_kill:.2f} s after the kill; "
-          f"deadline misses 1 (the fault period) of {len(states)} states")
+    figures(f"explorer kill -9: safe action from {fallback * 1e3:.0f} ms after the kill "
+            f"(fault state {1e3 * (f.wall_time - t_kill):.0f} ms after); restarted, alive after "
+            f"{ev[1].downtime_s:.2f} s; first action {t_first - t_kill:.2f} s after the kill; "
+            f"deadline misses 1 (the fault period) of {len(states)} states")
 
 
 @pytest.mark.slow
@@ -213,7 +213,7 @@ def test_supervisor_gives_up_past_the_limit(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.realtime
-def test_recorder_killed_is_restarted_into_the_next_file_read_as_one(tmp_path):
+def test_recorder_killed_is_restarted_into_the_next_file_read_as_one(tmp_path, figures):
     """The supervisor restarts a dead recorder, which goes on in ``<run>.1.mcap``; the two
     files read as one recording. Lost: what was published while no recorder ran (measured);
     the supervisor's own events of the death are held and recorded once it is back."""
@@ -261,15 +261,15 @@ def test_recorder_killed_is_restarted_into_the_next_file_read_as_one(tmp_path):
     assert [t.seq for t in stored] == list(range(sent))
     # ... nor the recording: the new recorder asked the explorer for those of its downtime.
     assert sorted(t.seq for t in msgs["explorer/transition"]) == list(range(sent))
-    print(f"\nrecorder kill -9: restarted into kill-recorder.1.mcap, down {down:.2f} s; "
-          f"{lost} states not recorded ({lost * DT:.1f} s of control); deadline misses "
-          f"{misses} of {seqs[-1] + 1} states; the learner's store holds {len(stored)} of "
-          f"{sent} transitions sent")
+    figures(f"recorder kill -9: restarted into kill-recorder.1.mcap, down {down:.2f} s; "
+            f"{lost} states not recorded ({lost * DT:.1f} s of control); deadline misses "
+            f"{misses} of {seqs[-1] + 1} states; the learner's store holds {len(stored)} of "
+            f"{sent} transitions sent")
 
 
 @pytest.mark.slow
 @pytest.mark.realtime
-def test_plant_killed_the_run_stops_safely_and_keeps_everything(tmp_path):
+def test_plant_killed_the_run_stops_safely_and_keeps_everything(tmp_path, figures):
     """A dead plant is the run's end (nothing restarts it: a real plant's own controller or
     its safety chain takes over). What the run must do, and does: send nothing unasked (no
     action without a state, none after the plant's last), stop the others in order, finish the
@@ -312,7 +312,7 @@ def test_plant_killed_the_run_stops_safely_and_keeps_everything(tmp_path):
     cut = max(t.trial for t in trials)
     assert [t.kind for t in trials if t.trial == cut] == ["start"]
     assert all(t.trial < cut for t in recordings.load(path).trials)
-    print(f"\nplant kill -9 {killer.killed_at - t0:.1f} s into the launch: the last state "
-          f"{1e3 * (killer.killed_at - last_state):.0f} ms before the kill, no action after "
-          f"it; the others stopped and the MCAP finished {stopped_in:.1f} s after the kill; "
-          f"{len(stored)} transitions stored = recorded; trial {cut} cut (start, no end)")
+    figures(f"plant kill -9 {killer.killed_at - t0:.1f} s into the launch: the last state "
+            f"{1e3 * (killer.killed_at - last_state):.0f} ms before the kill, no action after "
+            f"it; the others stopped and the MCAP finished {stopped_in:.1f} s after the kill; "
+            f"{len(stored)} transitions stored = recorded; trial {cut} cut (start, no end)")

@@ -130,7 +130,7 @@ def test_the_split_runs_through_every_fault_and_stops_cleanly(split_run):
     assert rec.exists()
 
 
-def test_control_on_host_a_does_not_depend_on_host_b(split_run):
+def test_control_on_host_a_does_not_depend_on_host_b(split_run, figures):
     """Per fault: deadlines missed on host A, the explorer's weights age, the catch-up, and
     transitions lost from the learner's database; printed as the docs' table."""
     tmp, rec, _t0, times, _codes, _relay = split_run
@@ -159,17 +159,19 @@ def test_control_on_host_a_does_not_depend_on_host_b(split_run):
         unrecorded = [q for q in range(before[-1].seq, after[0].seq) if q not in state_seqs]
         rows.append((name, missed, max(age for _t, age in ages),
                      (fresh[0] - b) if fresh else float("nan"), len(lost), len(unrecorded)))
-    print(f"\n{steps} states on host A, {misses} deadline misses in all; the learner's database "
-          f"holds {len(stored)} of the {sent} transitions sent (the recording {len(trs)})")
-    print("| fault | deadlines missed on A | weights age, at most | weights fresh again "
-          "(< 0.5 s old) after the fault's end | transitions lost from the learner's database "
-          "| states not recorded on B |")
-    print("|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2]:.2f} s | {r[3]:.2f} s | {r[4]} | {r[5]} |")
+    table = [f"{steps} states on host A, {misses} deadline misses in all; the learner's "
+             f"database holds {len(stored)} of the {sent} transitions sent (the recording "
+             f"{len(trs)})",
+             "| fault | deadlines missed on A | weights age, at most | weights fresh again "
+             "(< 0.5 s old) after the fault's end | transitions lost from the learner's database "
+             "| states not recorded on B |",
+             "|---|---|---|---|---|---|"]
+    table += [f"| {r[0]} | {r[1]} | {r[2]:.2f} s | {r[3]:.2f} s | {r[4]} | {r[5]} |"
+              for r in rows]
     for who, what in (("learner", "store: "), ("recorder", "file: ")):  # the fsync bound
         line = next(ln for ln in (tmp / f"{who}.log").read_text().splitlines() if what in ln)
-        print(f"{who} {line.split(what, 1)[1]}")
+        table.append(f"{who} {line.split(what, 1)[1]}")
+    figures("\n".join(table))
     assert misses == 0, plant_log[-1500:]
     assert sent - len(stored) == 0, f"{sent - len(stored)} transitions never reached the learner"
     assert all(r[1] == 0 and r[4] == 0 for r in rows), rows

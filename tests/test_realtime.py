@@ -27,16 +27,16 @@ def _busy_learner_run(tmp_path, run_id: str, seconds: float, **extra):
 
 
 @pytest.mark.realtime
-def test_realtime_period_holds_with_the_learner_busy(tmp_path):
+def test_realtime_period_holds_with_the_learner_busy(tmp_path, figures):
     states, stats = _busy_learner_run(tmp_path, "rt1", 20.0)
     t = np.array([s.wall_time for s in states])
     period = np.diff(t)
     lat = np.array([s.action_latency for s in states if s.action_latency is not None])
     upd = np.array([s.updates for s in stats[1:]])
-    print(f"{len(states)} states, mean period {1e3 * period.mean():.3f} ms, "
-          f"p99 |period - 100 ms| {1e3 * np.percentile(np.abs(period - 0.1), 99):.3f} ms, "
-          f"latency p50 {1e3 * np.median(lat):.2f} ms p99 {1e3 * np.percentile(lat, 99):.2f} ms, "
-          f"learner updates/step median {np.median(upd):.0f}")
+    figures(f"{len(states)} states, mean period {1e3 * period.mean():.3f} ms, "
+            f"p99 |period - 100 ms| {1e3 * np.percentile(np.abs(period - 0.1), 99):.3f} ms, "
+            f"latency p50 {1e3 * np.median(lat):.2f} ms p99 {1e3 * np.percentile(lat, 99):.2f} ms, "
+            f"learner updates/step median {np.median(upd):.0f}")
     assert len(states) >= 190  # ~20 s at 10 Hz
     assert abs(period.mean() - 0.1) < 1e-3
     assert not any(s.action_missed for s in states)
@@ -70,7 +70,7 @@ def test_realtime_chunks_are_whole_minibatches_of_about_a_millisecond():
 
 
 @pytest.mark.realtime
-def test_a_10_ms_period_holds_with_the_learner_busy(tmp_path):
+def test_a_10_ms_period_holds_with_the_learner_busy(tmp_path, figures):
     """The cart-pole at ``plant.params.dt = 0.01`` (100 Hz) while the learner saturates a core:
     states on their absolute deadlines, actions in time. Tolerances for a busy 2-core machine;
     the quiet figures are in docs/benchmarks.md (``python -m benchmarks.period10``)."""
@@ -80,10 +80,10 @@ def test_a_10_ms_period_holds_with_the_learner_busy(tmp_path):
     lat = np.array([s.action_latency for s in states if s.action_latency is not None])
     upd = np.array([s.updates for s in stats[1:]])
     misses = states[-1].deadline_misses
-    print(f"{len(states)} states, {misses} deadline misses, |period - 10 ms| p99 "
-          f"{1e3 * np.percentile(dev, 99):.3f} ms, latency p50 {1e3 * np.median(lat):.2f} ms "
-          f"p99 {1e3 * np.percentile(lat, 99):.2f} ms, learner updates/step median "
-          f"{np.median(upd):.0f}")
+    figures(f"{len(states)} states, {misses} deadline misses, |period - 10 ms| p99 "
+            f"{1e3 * np.percentile(dev, 99):.3f} ms, latency p50 {1e3 * np.median(lat):.2f} ms "
+            f"p99 {1e3 * np.percentile(lat, 99):.2f} ms, learner updates/step median "
+            f"{np.median(upd):.0f}")
     assert len(states) >= 700  # ~8 s at 100 Hz (less the start and the stop)
     assert abs((t[-1] - t[0]) / (len(t) - 1) - 0.01) < 2e-4  # no drift
     assert misses <= len(states) // 200  # at most 0.5 %; quiet: 1 in 6 000
