@@ -154,7 +154,7 @@ class Supervisor:
         self.started: set[str] = set()
         self.external: set[str] = set()  # processes not ours: their first token is reported
         self.recorder_down = False  # between the recorder's death and its restart
-        self.held: list[ProcessEvent] = []  # the events meanwhile, published once it is back
+        self.held: list[int] = []  # which of self.events came meanwhile: published once it is back
 
     def event(self, process: str, kind: str, **fields) -> None:
         fields = dict(process=process, kind=kind,
@@ -166,12 +166,14 @@ class Supervisor:
             # publishes them first, in order, as they happened), so the recording has them all.
             ev = ProcessEvent(run_id=self.cfg.run_id, seq=0, wall_time=time.time(),
                               plant_time=self.progress.plant_time, **fields)
-            self.held.append(ev)
+            self.held.append(len(self.events))
         else:
             self.recorder_down = False
-            for h in self.held:
-                self.bus.publish("launcher/process", h.plant_time, wall_time=h.wall_time,
-                                 **h.model_dump(exclude=set(Header.model_fields)))
+            for i in self.held:  # published now, as they were: the list keeps what went out
+                h = self.events[i]
+                self.events[i] = self.bus.publish(
+                    "launcher/process", h.plant_time, wall_time=h.wall_time,
+                    **h.model_dump(exclude=set(Header.model_fields)))
             self.held.clear()
             ev = self.bus.publish("launcher/process", self.progress.plant_time, **fields)
         self.events.append(ev)

@@ -87,13 +87,10 @@ def store_dir_of(recording: str | Path) -> Path:
 def run_files(cfg: RunConfig) -> list[Path]:
     """The run's MCAP files in order: ``<run>.mcap``, then ``<run>.1.mcap``, ... written by a
     restarted recorder."""
+    from irl.services.recordings import segments
+
     base = Path(cfg.recordings_dir) / f"{cfg.run_id}.mcap"
-    out = [base] if base.exists() else []
-    n = 1
-    while (p := base.with_name(f"{cfg.run_id}.{n}.mcap")).exists():
-        out.append(p)
-        n += 1
-    return out
+    return segments(base) if base.exists() else []
 
 
 def reset(cfg: RunConfig) -> None:

@@ -242,6 +242,7 @@ def test_recorder_killed_is_restarted_into_the_next_file_read_as_one(tmp_path, f
     assert ev[0].wall_time < ev[1].wall_time  # held, but stamped when it happened
     assert [e.kind for e in res.process_events if e.process == "recorder"] == [
         "started", "died", "restarted"]
+    assert [e.seq for e in res.process_events] == list(range(len(res.process_events)))
 
     # What was lost: the states published while no recorder ran, in one gap of the plant's seq.
     states = msgs["plant/state"]
