@@ -258,7 +258,7 @@ class Learner:
             self.last_seq = max(self.last_seq, msg.seq)
             return []
         batch = []
-        if msg.seq > self.last_seq + 1:  # some never arrived: the recording has them
+        if msg.seq > self.last_seq + 1:  # some never arrived: the explorer or the MCAP has them
             for m in _fill_gap(self.cfg, self.bus, self.inbox, self.steps, self.last_seq + 1,
                                msg.seq, self.log):
                 if (t := self.build.transition(m)) is not None:
