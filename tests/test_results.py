@@ -81,3 +81,32 @@ def test_runs_of_one_algorithm_with_different_variances_are_told_apart(tmp_path)
     assert "| irawc (variance 0.003) | 2 | not reached |" in text
     assert "| irawc (variance 0.001) | 1 | not reached |" in text
     assert "(variance" not in report(paths[:2], None)  # one variance: no tag
+
+
+def test_the_trials_after_the_threshold_are_summed_up_per_algorithm():
+    """A sweep's ``stop.after_average``: the N trials after each run's own threshold, median
+    [range] over the seeds that reached it (the others have no such trials)."""
+    from irl.tools.results import after_table, run_row
+
+    def run(seed, rewards, terminal, after):
+        return {"config": {"algorithm": {"name": "irawc"}, "seed": seed, "plant": {},
+                           "stop": {"after_average": after}},
+                "total_reward": rewards, "steps": [10] * len(rewards), "terminal": terminal}
+
+    # Seed 1 reaches 0.75 (10 trials of 7.5 per 10 steps) at trial 10, then 4 trials: two hit.
+    a = run(1, [7.5] * 10 + [5.0, 10.0, -10.0, 10.0], [False] * 12 + [True, True], 4)
+    b = run(2, [0.0] * 2 + [7.5] * 10 + [10.0] * 4, [False] * 16, 4)  # at 12; none hit
+    c = run(3, [0.0] * 14, [False] * 14, 4)  # never: no after trials
+    rows = []
+    for r in (a, b, c):
+        row = run_row(r, 0.75)
+        row["name"] = "irawc"
+        rows.append(row)
+    assert rows[0]["to_threshold"] == 10 and rows[0]["after_average"] == (5 + 10 - 10 + 10) / 40
+    assert rows[0]["after_bound_fraction"] == 0.5 and "after_average" not in rows[2]
+    table = after_table(rows, 0.75)
+    assert table[0].startswith("| algorithm | seeds | trials to 0.75")
+    assert "the 4 trials after" in table[0]
+    assert table[2] == ("| irawc | 2 | 11 [10-12] | 0.00 [0.00-0.00] | 0.688 [0.375-1.000] | "
+                        "25.0% [0.0%-50.0%] |")
+    assert after_table(rows[2:], 0.75) == []

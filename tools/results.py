@@ -81,6 +81,12 @@ def run_row(run: dict, threshold: float, late=(200, 300)) -> dict:
         out["at200_average"] = step_weighted_average(r[190:200], s[190:200])
     out["last100_average"] = step_weighted_average(r[-100:], s[-100:])
     out["last100_bound_fraction"] = float(term[-100:].mean())
+    # A sweep's ``stop.after_average``: the N trials after the run's own threshold.
+    after = (run["config"].get("stop") or {}).get("after_average") or 0
+    if hit and after and len(r) >= hit + after:
+        out["after"] = after
+        out["after_average"] = step_weighted_average(r[hit:hit + after], s[hit:hit + after])
+        out["after_bound_fraction"] = float(term[hit:hit + after].mean())
     return out
 
 
@@ -138,6 +144,36 @@ def summary_table(rows: list[dict], plant: str = "cartpole",
         at200_s = f"{np.mean(at200):.3f}" if at200 else "-"
         out.append(f"| {name} | {len(rs)} | {med} | {len(hits)}/{len(rs)} | {thesis} | "
                    f"{late_s} | {at200_s} |")
+    return out
+
+
+def _median_range(values: list[float], fmt: str) -> str:
+    return (f"{format(float(np.median(values)), fmt)} "
+            f"[{format(min(values), fmt)}-{format(max(values), fmt)}]")
+
+
+def after_table(rows: list[dict], threshold: float) -> list[str]:
+    """Per algorithm, for runs that went on N trials past their threshold (a sweep's
+    ``stop.after_average``): trials and plant time to it, and the N trials after it, each a
+    median [range] over seeds. [] when no run did."""
+    by: dict[str, list[dict]] = defaultdict(list)
+    for r in rows:
+        if "after_average" in r:
+            by[r["name"]].append(r)
+    if not by:
+        return []
+    n = sorted({r["after"] for rs in by.values() for r in rs})
+    n_s = "/".join(map(str, n))
+    out = [f"| algorithm | seeds | trials to {threshold:g}: median [range] | plant time to it "
+           f"[h] | avg. of the {n_s} trials after: median [range] | unacceptable in them: "
+           "median [range] |", "|---|---|---|---|---|---|"]
+    for name, rs in sorted(by.items()):
+        hits = [r["to_threshold"] for r in rs]
+        hours = [r["plant_hours_to_threshold"] for r in rs]
+        out.append(f"| {name} | {len(rs)} | {int(np.median(hits))} [{min(hits)}-{max(hits)}] | "
+                   f"{_median_range(hours, '.2f')} | "
+                   f"{_median_range([r['after_average'] for r in rs], '.3f')} | "
+                   f"{_median_range([r['after_bound_fraction'] for r in rs], '.1%')} |")
     return out
 
 
@@ -216,6 +252,8 @@ def report(paths: list[str], out: str | None, threshold: float | None = None,
             f"{row['last100_bound_fraction']:.1%} |"
         )
     lines += ["", *summary_table(rows, plant, threshold)]
+    if after := after_table(rows, threshold):  # only the runs that reached it and went on
+        lines += ["", *after]
     if out:
         png = plot_runs(groups, Path(out), threshold, plant, window)
         lines.append(f"\n![learning curves]({png.name})")
