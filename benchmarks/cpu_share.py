@@ -21,6 +21,7 @@ misses, the measured share. A run whose file exists is skipped (the command resu
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import tempfile
@@ -32,6 +33,7 @@ import numpy as np
 
 from irl.core.metrics import step_weighted_average, trials_to_threshold
 from irl.services.launcher import launch
+from irl.services.process import service_pids
 from irl.services.recordings import iter_messages, load
 from irl.tools.profiles import build_config
 from irl.tools.thesis import threshold
@@ -39,20 +41,6 @@ from tests.conftest import free_port_block
 
 CGROUP_CPU = Path("/sys/fs/cgroup/cpu")
 TICKS = os.sysconf("SC_CLK_TCK")
-
-
-def _learner_pids(tag: str) -> list[int]:
-    out = []
-    for p in Path("/proc").iterdir():
-        if not p.name.isdigit():
-            continue
-        try:
-            args = (p / "cmdline").read_bytes().decode(errors="replace").split("\0")
-        except OSError:
-            continue
-        if "irl.services" in args and "learner" in args and any(tag in a for a in args):
-            out.append(int(p.name))
-    return out
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -83,8 +71,14 @@ class Share(threading.Thread):
             (self.group / "cpu.cfs_quota_us").write_text(str(int(period * share / 100)))
 
     def run(self) -> None:
+        plant_seen = False
         while not self.done.wait(0.25):
-            for pid in _learner_pids(self.tag):
+            pids = service_pids(self.tag)
+            plant_seen |= "plant" in pids
+            if plant_seen and "plant" not in pids:  # the run is over: let the learner stop
+                self.release()  # in time (its last checkpoint, at a 3 % share, takes long);
+                return  # what it uses from here is not the run's
+            for pid in pids.get("learner", []):
                 if pid not in self.first_seen:
                     self.first_seen[pid] = time.monotonic()
                     if self.group is not None:
@@ -103,12 +97,18 @@ class Share(threading.Thread):
             out["cgroup"] = {k: int(v) for k, v in stat.items()}
         return out
 
+    def release(self) -> None:
+        """Every process of the group back to the root group (no quota)."""
+        if self.group is not None:
+            for pid in (self.group / "cgroup.procs").read_text().split():
+                with contextlib.suppress(ProcessLookupError):
+                    (CGROUP_CPU / "cgroup.procs").write_text(pid)
+
     def close(self) -> None:
         self.done.set()
         self.join(2)
         if self.group is not None:
-            for pid in (self.group / "cgroup.procs").read_text().split():
-                (CGROUP_CPU / "cgroup.procs").write_text(pid)  # back to the root group
+            self.release()
             self.group.rmdir()
 
 

@@ -25,29 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from irl.messages import SERVICES
 from irl.services.launcher import launch
+from irl.services.process import service_pids
 from irl.services.recordings import check_recording, iter_messages
 from irl.services.store import TRANSITIONS, read_transitions, store_dir_of
 from irl.tools.profiles import CLEAR, build_config
 from tests.conftest import free_port_block
-
-
-def _service_pids(tag: str) -> dict[str, int]:
-    """The run's service processes (``python -m irl.services NAME --config <tag>/...``)."""
-    out = {}
-    for p in Path("/proc").iterdir():
-        if not p.name.isdigit():
-            continue
-        try:
-            args = (p / "cmdline").read_bytes().decode(errors="replace").split("\0")
-        except OSError:
-            continue
-        if "irl.services" in args and any(tag in a for a in args):
-            name = next((a for a in args if a in SERVICES), None)
-            if name is not None:
-                out[name] = int(p.name)
-    return out
 
 
 def _rss_mb(pid: int) -> float | None:
@@ -72,8 +55,8 @@ class MemorySampler(threading.Thread):
     def run(self) -> None:
         t0 = time.monotonic()
         while not self.done.wait(self.period_s):
-            rss = {n: m for n, pid in _service_pids(self.tag).items()
-                   if (m := _rss_mb(pid)) is not None}
+            rss = {n: m for n, pids in service_pids(self.tag).items()
+                   if (m := _rss_mb(pids[-1])) is not None}
             if rss:
                 self.samples.append((time.monotonic() - t0, rss))
 

@@ -132,6 +132,26 @@ class Fsync:
                 f"{mean * 1e3:.2f} ms on average, at most {self.longest_sync * 1e3:.2f} ms")
 
 
+def service_pids(tag: str) -> dict[str, list[int]]:
+    """The running service processes (``python -m irl.services NAME --config FILE``) whose
+    command line mentions ``tag`` (a run's recordings folder, say), by service name: for the
+    tools and tests that watch or kill a run's processes from outside."""
+    from irl.messages import SERVICES
+
+    out: dict[str, list[int]] = {}
+    for p in Path("/proc").iterdir():
+        if not p.name.isdigit():
+            continue
+        try:
+            args = (p / "cmdline").read_bytes().decode(errors="replace").split("\0")
+        except OSError:
+            continue
+        name = next((a for a in args if a in SERVICES), None)
+        if name is not None and "irl.services" in args and any(tag in a for a in args):
+            out.setdefault(name, []).append(int(p.name))
+    return out
+
+
 def setup_logging(process: str) -> logging.Logger:
     logging.basicConfig(
         level=logging.INFO, stream=sys.stderr,

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from irl.services.launcher import launch
+from irl.services.process import service_pids
 from irl.services.recordings import iter_messages
 from irl.services.store import TRANSITIONS, read_transitions, store_dir_of
 from irl.tools.profiles import CLEAR
@@ -26,16 +27,7 @@ PERIOD_TOL = 0.02  # s: scheduling slack of a busy 2-core machine on a wall-cloc
 
 
 def _pid_of(service: str, tmp: Path) -> int | None:
-    for p in Path("/proc").iterdir():
-        if not p.name.isdigit():
-            continue
-        try:
-            args = (p / "cmdline").read_bytes().decode(errors="replace").split("\0")
-        except OSError:
-            continue
-        if "irl.services" in args and service in args and any(str(tmp) in a for a in args):
-            return int(p.name)
-    return None
+    return next(iter(service_pids(str(tmp)).get(service, [])), None)
 
 
 class Killer(threading.Thread):
