@@ -1,7 +1,8 @@
 """Learning on the wall clock with a fixed share of one core for the learner (issue 18).
 
     python -m benchmarks.cpu_share [--shares 100 30 10 3] [--seeds 1 2 3 4 5]
-                                   [--profile cartpole-irawc] [--after 100] [--out DIR]
+                                   [--profiles cartpole-irawc ...] [--after 100] [--jobs 1]
+                                   [--out DIR]
 
 Each run is a realtime launch (the thesis's 0.1 s period) to the profile's threshold and
 ``--after`` trials more (a stop rule in plant terms: its length is plant time, which a realtime
@@ -16,6 +17,14 @@ Per run, ``DIR/<profile>-share<k>-seed<n>.json``: trials and plant minutes to th
 the average and bound hits of the ``--after`` trials after it, the learner's achieved intensity
 (sample updates done / owed per step, from ``learner/stats``: median and quartiles), deadline
 misses, the measured share. A run whose file exists is skipped (the command resumes).
+``--report`` prints, from those files, one markdown table: each run beside the lockstep run of
+the same profile and seed (``--lockstep DIR``: the cart-pole sweep's folder), then per profile
+and share the medians over seeds.
+
+``--jobs N`` runs N of them at once, each its own ``python -m benchmarks.cpu_share`` process
+(a launch owns its process's signals). Realtime runs share the machine, so N is only as large
+as keeps each learner's intensity: every file says what the learner achieved (updates done /
+owed), which is the check that running beside the others did not cost it.
 """
 
 from __future__ import annotations
@@ -24,9 +33,12 @@ import argparse
 import contextlib
 import json
 import os
+import subprocess
+import sys
 import tempfile
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -36,11 +48,13 @@ from irl.services.launcher import launch
 from irl.services.process import service_pids
 from irl.services.recordings import iter_messages, load
 from irl.tools.profiles import build_config
+from irl.tools.results import censored_median, load_run
 from irl.tools.thesis import threshold
 from tests.conftest import free_port_block
 
 CGROUP_CPU = Path("/sys/fs/cgroup/cpu")
 TICKS = os.sysconf("SC_CLK_TCK")
+STAGGER_S = 5.0  # --jobs: between the first runs' starts
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -53,13 +67,17 @@ def _cpu_s(pid: int) -> float | None:
 
 class Share(threading.Thread):
     """Holds every learner of the run in a cgroup of ``share`` % of one core (None: no cgroup)
-    and measures the CPU it gets: ``cpu_s`` over ``wall_s`` of each learner process."""
+    from the moment the plant starts stepping, and measures the CPU it gets from then on:
+    ``cpu_s`` over ``wall_s`` of each learner process. Its start-up (imports, the compiled
+    kernels' load, the Zenoh session) is not held: at 3 % it would take minutes, past the
+    plant's 60 s wait for its peers. A learner restarted later is held from its start."""
 
-    def __init__(self, tag: str, share: float | None) -> None:
+    def __init__(self, tag: str, log: Path, share: float | None) -> None:
         super().__init__(daemon=True)
-        self.tag, self.share = tag, share
+        self.tag, self.log, self.share = tag, log, share
         self.done = threading.Event()
-        self.cpu: dict[int, float] = {}  # pid -> last CPU seconds seen
+        self.cpu: dict[int, float] = {}  # pid -> CPU seconds since it was held
+        self.cpu0: dict[int, float] = {}  # ... and its CPU seconds when it was
         self.first_seen: dict[int, float] = {}
         self.last_seen: dict[int, float] = {}
         self.group = None
@@ -70,7 +88,12 @@ class Share(threading.Thread):
             (self.group / "cpu.cfs_period_us").write_text(str(period))
             (self.group / "cpu.cfs_quota_us").write_text(str(int(period * share / 100)))
 
+    def _stepping(self) -> bool:
+        return self.log.exists() and "all peers alive: stepping" in self.log.read_text()
+
     def run(self) -> None:
+        while not self.done.wait(0.25) and not self._stepping():
+            pass
         plant_seen = False
         while not self.done.wait(0.25):
             pids = service_pids(self.tag)
@@ -79,12 +102,12 @@ class Share(threading.Thread):
                 self.release()  # in time (its last checkpoint, at a 3 % share, takes long);
                 return  # what it uses from here is not the run's
             for pid in pids.get("learner", []):
-                if pid not in self.first_seen:
-                    self.first_seen[pid] = time.monotonic()
+                if pid not in self.first_seen and (c0 := _cpu_s(pid)) is not None:
+                    self.first_seen[pid], self.cpu0[pid] = time.monotonic(), c0
                     if self.group is not None:
                         (self.group / "cgroup.procs").write_text(str(pid))
-                if (c := _cpu_s(pid)) is not None:
-                    self.cpu[pid] = c
+                if pid in self.cpu0 and (c := _cpu_s(pid)) is not None:
+                    self.cpu[pid] = c - self.cpu0[pid]
                     self.last_seen[pid] = time.monotonic()
 
     def measured(self) -> dict:
@@ -124,7 +147,7 @@ def run_one(profile: str, share: float, seed: int, after: int, out: Path,
         "run_id": f"share{share:g}-s{seed}", "seed": seed, "recordings_dir": tmp,
         "clock": "realtime", "stop.average": thr, "stop.after_average": after,
         "stop.trials": max_trials, "zenoh.base_port": free_port_block()})
-    holder = Share(tmp, None if share >= 100 else share)
+    holder = Share(tmp, Path(tmp) / f"{cfg.run_id}.log", None if share >= 100 else share)
     holder.start()
     try:
         res = launch(cfg, quiet=True)
@@ -139,7 +162,7 @@ def run_one(profile: str, share: float, seed: int, after: int, out: Path,
     states = [m for _t, m in iter_messages(res.recording, {"plant/state"})]
     ends = rec.trials
     row = {
-        "profile": profile, "share_pct": share, "seed": seed, "trials": len(r),
+        "profile": profile, "share_pct": share, "seed": seed, "trials": len(r), "after": after,
         "to_threshold": hit, "threshold": thr,
         "plant_min_to_threshold": float(s[:hit].sum() * cfg.plant.dt / 60) if hit else None,
         "after_average": step_weighted_average(r[hit:], s[hit:]) if hit else None,
@@ -149,6 +172,7 @@ def run_one(profile: str, share: float, seed: int, after: int, out: Path,
                       "q25": float(np.percentile(ratio, 25)) if len(ratio) else None,
                       "q75": float(np.percentile(ratio, 75)) if len(ratio) else None},
         "deadline_misses": states[-1].deadline_misses if states else None,
+        "share_measured_from": "stepping",  # older files: over the learner's life, start-up too
         **measured,
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -156,30 +180,130 @@ def run_one(profile: str, share: float, seed: int, after: int, out: Path,
     return row
 
 
+def _lockstep(folder: Path, profile: str, seed: int, after: int) -> dict | None:
+    """The same profile and seed in lockstep (an ``irl sweep`` JSON): trials and plant minutes
+    to its threshold, and its first ``after`` trials after it; None without that file."""
+    path = folder / f"{profile}-seed{seed}.json"
+    if not path.exists():
+        return None
+    run = load_run(path)
+    r, s, term = (np.array(run[k]) for k in ("total_reward", "steps", "terminal"))
+    hit = trials_to_threshold(r, s, threshold(run["config"]["plant"]["name"]))
+    if hit is None:
+        return {"to_threshold": None, "trials": len(r)}
+    dt = run["config"]["plant"].get("params", {}).get("dt") or 0.1
+    return {"to_threshold": hit, "trials": len(r),
+            "plant_min_to_threshold": float(s[:hit].sum() * dt / 60),
+            "after_average": step_weighted_average(r[hit:hit + after], s[hit:hit + after]),
+            "after_bound_hits": float(term[hit:hit + after].mean())}
+
+
+def _pair(rt, lk, fmt: str) -> str:
+    """``realtime (lockstep)``, each ``-`` where there is none."""
+    def one(v):
+        return "-" if v is None else format(v, fmt)
+    return f"{one(rt)} ({one(lk)})"
+
+
+def _median(values: list) -> float | None:
+    values = [v for v in values if v is not None]
+    return float(np.median(values)) if values else None
+
+
+def report(out: Path, lockstep: Path) -> list[str]:
+    """Every run in ``out``: realtime beside lockstep (in brackets), then the medians of each
+    profile and share over its seeds."""
+    rows = sorted((json.loads(p.read_text()) for p in out.glob("*-share*-seed*.json")),
+                  key=lambda r: (r["profile"], -r["share_pct"], r["seed"]))
+    keys = ("to_threshold", "plant_min_to_threshold", "after_average", "after_bound_hits")
+    fmts = ("d", ".1f", ".3f", ".0%")
+    lines = ["| profile | learner's share | seed | trials to 0.75 | plant min to it | avg. of "
+             "the N trials after | unacceptable in them | N | intensity done/owed: median "
+             "[q25-q75] | learner CPU, % of a core | deadline misses |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    groups: dict[tuple[str, float], list[tuple[dict, dict]]] = {}
+    for r in rows:
+        lk = _lockstep(lockstep, r["profile"], r["seed"], r["after"]) or {}
+        groups.setdefault((r["profile"], r["share_pct"]), []).append((r, lk))
+        it = r["intensity"]
+        cells = [_pair(r[k], lk.get(k), f) for k, f in zip(keys, fmts, strict=True)]
+        lines.append(f"| {r['profile']} | {r['share_pct']:g} % | {r['seed']} | "
+                     + " | ".join(cells) + f" | {r['after']} | {it['median']:.3f} "
+                     f"[{it['q25']:.3f}-{it['q75']:.3f}] | {100 * r['share_measured']:.1f}"
+                     f"{'' if r.get('share_measured_from') == 'stepping' else ' (life)'} | "
+                     f"{r['deadline_misses']} |")
+    for (profile, share), pairs in groups.items():
+        # Trials to it: a seed that did not reach it counts as more than it ran (censored).
+        lks = [lk for _, lk in pairs if lk]
+        cells = [f"{censored_median([r for r, _ in pairs])} "
+                 f"({censored_median(lks) if lks else '-'})"]
+        cells += [_pair(_median([r[k] for r, _ in pairs]), _median([lk.get(k) for lk in lks]), f)
+                  for k, f in zip(keys[1:], fmts[1:], strict=True)]
+        lines.append(f"| **{profile}** | **{share:g} %** | median of {len(pairs)} | "
+                     + " | ".join(cells) + " | | "
+                     f"{_median([r['intensity']['median'] for r, _ in pairs]):.3f} | "
+                     f"{100 * _median([r['share_measured'] for r, _ in pairs]):.1f} | "
+                     f"{sum(r['deadline_misses'] or 0 for r, _ in pairs)} in all |")
+    return lines
+
+
+def _line(row: dict) -> str:
+    it = row["intensity"]
+    return (f"{row['profile']} share {row['share_pct']:g} % seed {row['seed']}: "
+            f"{row['to_threshold'] or 'not'} trials to {row['threshold']}"
+            + (f" ({row['plant_min_to_threshold']:.1f} plant min)"
+               if row["to_threshold"] else f" in {row['trials']}")
+            + f"; intensity median {it['median']:.3f}; learner CPU "
+            f"{100 * (row['share_measured'] or 0):.1f} % of a core; misses "
+            f"{row['deadline_misses']}")
+
+
+def _child(profile: str, share: float, seed: int, a: argparse.Namespace) -> str:
+    """One run in its own process (``--jobs``); its line, or its error's last line."""
+    cmd = [sys.executable, "-m", "benchmarks.cpu_share", "--profiles", profile,
+           "--shares", f"{share:g}", "--seeds", str(seed), "--after", str(a.after),
+           "--max-trials", str(a.max_trials), "--out", str(a.out)]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        tail = (p.stderr.strip().splitlines() or ["(no output)"])[-1]
+        return f"{profile} share {share:g} % seed {seed}: FAILED ({tail})"
+    return p.stdout.strip()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--shares", type=float, nargs="+", default=[100, 30, 10, 3])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
-    ap.add_argument("--profile", default="cartpole-irawc")
+    ap.add_argument("--profiles", nargs="+", default=["cartpole-irawc"])
     ap.add_argument("--after", type=int, default=100, help="trials after the threshold")
     ap.add_argument("--max-trials", type=int, default=4000, help="a cap for a run that never "
                     "learns (and for a quick check of the harness)")
+    ap.add_argument("--jobs", type=int, default=1, help="runs at once, each its own process")
     ap.add_argument("--out", type=Path, default=Path("docs/results/cpu-share"))
+    ap.add_argument("--report", action="store_true", help="print the table of the runs in "
+                    "--out and stop")
+    ap.add_argument("--lockstep", type=Path, default=Path("docs/results/cartpole"),
+                    help="the lockstep runs to compare with (--report)")
     a = ap.parse_args()
+    if a.report:
+        print("\n".join(report(a.out, a.lockstep)))
+        return
     if any(sh < 100 for sh in a.shares) and not (CGROUP_CPU / "cpu.cfs_quota_us").exists():
         raise SystemExit(f"no cgroup v1 cpu controller at {CGROUP_CPU}: shares below 100 % "
                          "cannot be held")
-    for share in a.shares:
-        for seed in a.seeds:
-            row = run_one(a.profile, share, seed, a.after, a.out, a.max_trials)
-            it = row["intensity"]
-            print(f"{a.profile} share {share:g} % seed {seed}: "
-                  f"{row['to_threshold'] or 'not'} trials to {row['threshold']}"
-                  + (f" ({row['plant_min_to_threshold']:.1f} plant min)"
-                     if row["to_threshold"] else f" in {row['trials']}")
-                  + f"; intensity median {it['median']:.3f}; learner CPU "
-                  f"{100 * (row['share_measured'] or 0):.1f} % of a core; misses "
-                  f"{row['deadline_misses']}", flush=True)
+    todo = [(p, sh, k) for p in a.profiles for sh in a.shares for k in a.seeds]
+    if a.jobs > 1:
+        with ThreadPoolExecutor(a.jobs) as pool:
+            futures = []
+            for i, run in enumerate(todo):
+                if i < a.jobs:  # the first ones a few seconds apart: not 4 x N start-ups at once
+                    time.sleep(STAGGER_S if i else 0.0)
+                futures.append(pool.submit(_child, *run, a))
+            for f in futures:
+                print(f.result(), flush=True)
+        return
+    for profile, share, seed in todo:
+        print(_line(run_one(profile, share, seed, a.after, a.out, a.max_trials)), flush=True)
 
 
 if __name__ == "__main__":
