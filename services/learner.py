@@ -39,11 +39,34 @@ from irl.services.store import LearnerStore, run_files
 CHUNK_S = 1e-3  # realtime: about this much internal-loop work between polls of the inbox
 
 
+class UpdateSpeed:
+    """Sample updates per CPU second of the ``update`` calls themselves, over about the last
+    ``WINDOW_S`` of their CPU time. It is this thread's CPU time, so neither the idle time
+    between steps nor time the thread is preempted or throttled by a CPU quota counts:
+    ``chunk_size`` gets the speed of the work, and a chunk stays about ``CHUNK_S`` of work
+    however busy or capped the learner is. (A rate in wall time, as before, is the
+    throughput: under a quota of 3 % of a core it was ~450 updates/s, so chunks of one sample,
+    and most of the 3 % went to the calls around them: docs/results.md, issue 18.)"""
+
+    WINDOW_S = 0.1
+
+    def __init__(self) -> None:
+        self.rate = 0.0  # updates per CPU second; 0 until the first window is full
+        self._n, self._cpu_s = 0, 0.0
+
+    def add(self, n: int, cpu_s: float) -> None:
+        self._n += n
+        self._cpu_s += cpu_s
+        if self._cpu_s >= self.WINDOW_S:
+            self.rate = self._n / self._cpu_s
+            self._n, self._cpu_s = 0, 0.0
+
+
 def chunk_size(minibatch: int, rate: float) -> int:
     """Sample updates per realtime ``update`` call: whole minibatches, about ``CHUNK_S`` of
-    work at ``rate`` (updates/s over the last second), at least one minibatch. A call and its
-    poll cost ~10 us and the compiled per-sample loop does a sample update in ~1 us, so a
-    chunk of one minibatch (1) would spend most of the CPU around the loop; ~1 ms keeps a new
+    work at ``rate`` (updates per CPU second: ``UpdateSpeed``), at least one minibatch. A call
+    and its poll cost ~10 us and the compiled per-sample loop does a sample update in ~1 us,
+    so a chunk of one minibatch (1) would spend most of the CPU around the loop; ~1 ms keeps a new
     transition waiting at most about that. The one-step algorithms have no minibatch: 1."""
     return minibatch * max(1, int(rate * CHUNK_S) // minibatch)
 
@@ -135,7 +158,8 @@ class Learner:
         self.owed = 0  # ... of those, still to do (realtime)
         self.done = 0  # ... and done
         self.pending = False  # realtime: the newest step's weights are not yet published
-        self._rate_t, self._rate_n, self.rate = time.monotonic(), 0, 0.0  # updates/s
+        self._rate_t, self._rate_n, self.rate = time.monotonic(), 0, 0.0  # updates/s (wall)
+        self.speed = UpdateSpeed()  # realtime: updates per CPU second, for the chunks
         self._ck_n, self._ck_t = self.algo.n_observed, time.monotonic()  # last checkpoint
 
     # -- start: a fresh run, a restart, or a resumed recording ------------------------------
@@ -223,7 +247,9 @@ class Learner:
                                  timeout=0 if self.owed else 0.2)
             if msg is None:
                 if self.owed:
+                    t = time.thread_time()
                     n = self.algo.update(min(self.owed, self.chunk()))
+                    self.speed.add(n, time.thread_time() - t)
                     self.owed -= n
                     self.done += n
                     if self.owed == 0:
@@ -244,7 +270,7 @@ class Learner:
 
     def chunk(self) -> int:
         """Realtime: the sample updates of one ``update`` call between polls of the inbox."""
-        return chunk_size(getattr(self.cfg.algorithm, "minibatch", 1), self.rate)
+        return chunk_size(getattr(self.cfg.algorithm, "minibatch", 1), self.speed.rate)
 
     # -- the steps both clocks share --------------------------------------------------------
     def accept(self, msg: TransitionMsg) -> list[tuple[TransitionMsg, Transition]]:

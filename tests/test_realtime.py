@@ -59,6 +59,24 @@ def test_realtime_one_step_algorithm_learns_every_step(tmp_path):
     assert stats[-1].total_updates >= len(tr) - 1  # one update per step (the last may be due)
 
 
+def test_the_chunks_speed_is_per_cpu_second_of_the_updates_not_per_wall_second():
+    """Under a CPU quota (or beside busy processes) the updates' wall time stretches, their CPU
+    time does not: the speed that sizes a chunk is measured in this thread's CPU time."""
+    import time
+
+    from irl.services.learner import CHUNK_S, UpdateSpeed, chunk_size
+
+    speed = UpdateSpeed()
+    speed.add(500, 0.05)
+    assert speed.rate == 0.0  # less than a window of CPU time: not measured yet
+    speed.add(500, 0.05)
+    assert speed.rate == 10_000.0 and chunk_size(1, speed.rate) == 10_000 * CHUNK_S
+    # A thread that sleeps (preempted, throttled) uses no CPU time: it does not count.
+    t = time.thread_time()
+    time.sleep(0.2)
+    assert time.thread_time() - t < 0.01
+
+
 def test_realtime_chunks_are_whole_minibatches_of_about_a_millisecond():
     from irl.services.learner import chunk_size
 
@@ -91,3 +109,40 @@ def test_a_10_ms_period_holds_with_the_learner_busy(tmp_path, figures):
     assert np.percentile(dev, 99) < 0.004  # quiet: 0.5 ms
     assert np.median(lat) < 0.005  # quiet: 1.5 ms
     assert np.median(upd) >= 10  # the learner really was busy learning meanwhile
+
+
+@pytest.mark.realtime
+def test_realtime_learning_gets_its_whole_intensity(tmp_path, figures):
+    """Issue 18 in short: the default profile learning on the wall clock for 25 s of plant
+    time (a few trials), with every state answered by its deadline and the learner doing,
+    within each 0.1 s period, the sample updates the intensity owes for it (Table 7.2 step 4),
+    adopted by the explorer at once. ``n1 = 10`` brings the owed to ``n_inf = 1 000`` (the
+    profile's intensity from a 4 000-transition database on) after 100 steps instead of
+    4 000, so the short run carries a long run's load. The 5-seed tables are in
+    docs/results.md (``benchmarks.cpu_share``)."""
+    cfg = launch_config(tmp_path, "rt-learn", **{
+        "clock": "realtime", "stop.duration_s": 25.0, "stop.trials": CLEAR,
+        "stop.average": CLEAR, "algorithm.n1": 10.0})
+    res = launch(cfg, quiet=True)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    msgs: dict[str, list] = {}
+    for topic, m in iter_messages(res.recording, {"plant/state", "learner/stats",
+                                                  "explorer/action"}):
+        msgs.setdefault(topic, []).append(m)
+    states, stats, actions = msgs["plant/state"], msgs["learner/stats"], msgs["explorer/action"]
+    full = [m for m in stats if m.owed >= cfg.algorithm.n_inf]
+    ratio = np.array([m.updates / m.owed for m in stats if m.owed])
+    versions = len({a.weights_version for a in actions})
+    figures(f"{len(states)} states, {states[-1].deadline_misses} deadline misses; intensity "
+            f"done/owed median {np.median(ratio):.3f}, 5th percentile "
+            f"{np.percentile(ratio, 5):.3f}, over {len(full)} steps owing {cfg.algorithm.n_inf}"
+            f" {np.mean([m.updates for m in full]):.0f} done on average; {versions} weights "
+            f"versions acted on in {len(actions)} actions")
+    assert states[-1].deadline_misses == 0 and not any(s.fault for s in states)
+    assert len(full) >= 100  # from step 100 on (of 250) the full intensity is owed
+    # Achieved intensity: the owed updates done before the next transition came. Quiet, every
+    # step gets them all (1 000 updates take a few ms); a busy machine may cut a few steps.
+    assert np.median(ratio) == 1.0
+    assert sum(m.updates for m in stats) >= 0.9 * sum(m.owed for m in stats)
+    # ... and the explorer acted on the new weights as they came: one version per step or so.
+    assert versions >= 0.5 * len(actions)
