@@ -154,6 +154,8 @@ def run_one(profile: str, share: float, seed: int, after: int, out: Path,
     finally:
         measured = holder.measured()  # before the cgroup goes
         holder.close()
+    if res.interrupted:  # cut short: no result, and a later invocation runs it again
+        raise SystemExit(f"{profile} share {share:g} % seed {seed}: interrupted, not written")
     rec = load(res.recording)
     r, s = np.array(rec.rewards), np.array(rec.steps)
     hit = trials_to_threshold(r, s, thr)
