@@ -119,18 +119,19 @@ class DampedPendulum:
 # -- the bus -------------------------------------------------------------------------------------
 def zenoh_config(a: argparse.Namespace) -> zenoh.Config:
     """A Zenoh config file, or the service's embedded default for the plant: peer mode, a
-    loopback listener on base_port + 3, connected to the other four, no scouting."""
+    loopback listener on base_port + 3, connected to the others but the learner (a plant has
+    nothing to do with it), no scouting, no gossip."""
     if a.zenoh_config:
         conf = zenoh.Config.from_file(a.zenoh_config)
     else:
-        ends = [f"tcp/{a.host}:{a.base_port + i}" for i in range(len(PROCESSES))]
-        mine = PROCESSES.index("plant")
+        ends = {p: f"tcp/{a.host}:{a.base_port + i}" for i, p in enumerate(PROCESSES)}
         conf = zenoh.Config()
         conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("listen/endpoints", json.dumps([ends[mine]]))
-        conf.insert_json5("connect/endpoints",
-                          json.dumps([e for i, e in enumerate(ends) if i != mine]))
+        conf.insert_json5("listen/endpoints", json.dumps([ends["plant"]]))
+        conf.insert_json5("connect/endpoints", json.dumps(
+            [e for p, e in ends.items() if p not in ("plant", "learner")]))
         conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("scouting/gossip/enabled", "false")
         # The peers come and go in any order: retry the unreachable ones quickly.
         conf.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 1000}')
     if a.listen:
@@ -437,7 +438,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--fault-misses", type=int, default=3,
                     help="realtime: this many missed actions in a row are a control fault")
     ap.add_argument("--peer-timeout", type=float, default=60.0,
-                    help="seconds to wait for the recorder, learner and explorer")
+                    help="seconds to wait for the recorder and the explorer")
     ap.add_argument("--base-port", type=int, default=7447,
                     help="the run's zenoh.base_port: we listen on base + 3 (7450)")
     ap.add_argument("--host", default="127.0.0.1", help="the run's zenoh.host")
@@ -468,9 +469,10 @@ def main(argv: list[str] | None = None) -> int:
             log.warning("could not raise CPU priority (nice -10): running at the default")
     bus = Bus(a.run_id, zenoh_config(a))
     try:
-        log.info("alive on irl/%s/alive/plant: waiting for the recorder, learner and explorer",
+        log.info("alive on irl/%s/alive/plant: waiting for the recorder and the explorer",
                  a.run_id)
-        if not bus.wait_peers(("recorder", "learner", "explorer"), a.peer_timeout, stop):
+        # The explorer's token means it holds the learner's weights: the learner is up too.
+        if not bus.wait_peers(("recorder", "explorer"), a.peer_timeout, stop):
             if stop():
                 return 0
             log.error("peers did not come up within %g s", a.peer_timeout)

@@ -74,22 +74,37 @@ def check_zenoh_configs(cfg: RunConfig, processes=PROCESSES) -> None:
                 from None
 
 
+# Pairs of processes that exchange nothing: no link between them in the embedded mesh, so one's
+# start-up and death never reach the other's Zenoh runtime. The plant hears nothing from the
+# learner and tells it nothing (transitions come from the explorer): control does not wait on
+# a restarting learner's joining the mesh (docs/reliability.md, "The learner-kill miss").
+UNLINKED = {frozenset({"plant", "learner"})}
+
+
+def mesh_peers(process: str) -> list[str]:
+    """The processes ``process`` links to in the embedded mesh: all the others but the
+    ``UNLINKED``."""
+    return [p for p in PROCESSES if p != process and frozenset({p, process}) not in UNLINKED]
+
+
 def zenoh_config(cfg: RunConfig, process: str) -> zenoh.Config:
     """The process's config file (see zenoh_config_source), or the embedded default: peer
-    mode, explicit loopback TCP endpoints, full mesh, no multicast scouting, no router."""
+    mode, explicit loopback TCP endpoints, a mesh of every pair but the ``UNLINKED`` (no
+    gossip, which would link those too), no multicast scouting, no router."""
     src = zenoh_config_source(cfg, process)
     if src is not None:
         return zenoh.Config.from_file(src[1])
     z = cfg.zenoh
-    mine = PROCESSES.index(process)
-    endpoint = [f"tcp/{z.host}:{z.base_port + i}" for i in range(len(PROCESSES))]
+
+    def endpoint(p: str) -> str:
+        return f"tcp/{z.host}:{z.base_port + PROCESSES.index(p)}"
+
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint[mine]]))
-    conf.insert_json5(
-        "connect/endpoints", json.dumps([e for i, e in enumerate(endpoint) if i != mine])
-    )
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint(process)]))
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint(p) for p in mesh_peers(process)]))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
     # Peers start one after another: retry unreachable ones quickly instead of after seconds.
     conf.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 1000}')
     return conf

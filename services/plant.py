@@ -47,7 +47,10 @@ def run(cfg: RunConfig) -> None:
     live = bus.watch_alive()
     bus.declare_alive()
     try:
-        if not bus.wait_alive(["recorder", "explorer", "learner"], timeout=60, stop=stop):
+        # The explorer declares its token only once it holds the learner's weights, so its
+        # token means the learner is up too; the plant has no link to the learner to see its
+        # own (bus.UNLINKED).
+        if not bus.wait_alive(["recorder", "explorer"], timeout=60, stop=stop):
             if not stop():
                 log.error("peers did not come up within 60 s")
                 raise SystemExit(1)

@@ -21,8 +21,15 @@ import zenoh
 
 from irl.core.config import ConfigError
 from irl.core.runner import run_lockstep
-from irl.messages import TOPICS, PlantState
-from irl.services.bus import Bus, Inbox, check_zenoh_configs, zenoh_config, zenoh_config_source
+from irl.messages import PROCESSES, TOPICS, PlantState
+from irl.services.bus import (
+    Bus,
+    Inbox,
+    check_zenoh_configs,
+    mesh_peers,
+    zenoh_config,
+    zenoh_config_source,
+)
 from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
 from irl.tools.profiles import build_config
@@ -367,3 +374,38 @@ def test_two_runs_on_one_bus_stay_apart(tmp_path):
         for b in buses.values():
             b.close()
         router.close()
+
+
+def test_the_embedded_mesh_links_every_pair_but_the_plant_and_the_learner(tmp_path):
+    """The plant and the learner exchange nothing, so the embedded default gives them no link
+    (``bus.UNLINKED``): a restarting learner never reaches the plant's Zenoh runtime. Every
+    other pair is linked, and with gossip off nothing links the two behind our back."""
+    cfg = launch_config(tmp_path, "mesh1")
+    buses = {p: Bus(cfg, p) for p in PROCESSES}
+    try:
+        zid = {p: str(b.session.info.zid()) for p, b in buses.items()}
+        t_end = time.monotonic() + 5.0
+        links = {}
+        while time.monotonic() < t_end:
+            links = {p: {str(z) for z in b.session.info.peers_zid()} for p, b in buses.items()}
+            if all(links[p] >= {zid[q] for q in mesh_peers(p)} for p in PROCESSES):
+                break
+            time.sleep(0.1)
+        time.sleep(1.0)  # time for a link that should not be there to appear
+        links = {p: {str(z) for z in b.session.info.peers_zid()} for p, b in buses.items()}
+        for p in PROCESSES:
+            assert links[p] == {zid[q] for q in mesh_peers(p)}, p
+        assert zid["learner"] not in links["plant"] and zid["plant"] not in links["learner"]
+        assert set(mesh_peers("plant")) == {"recorder", "explorer", "launcher"}
+    finally:
+        for b in buses.values():
+            b.close()
+
+
+def test_the_plants_config_file_is_the_embedded_default():
+    """``deploy/zenoh/embedded.json5`` shows an external plant what the launcher gives ours."""
+    cfg = build_config("cartpole-irawc", {"zenoh.base_port": 7447})
+    ours, shown = zenoh_config(cfg, "plant"), zenoh.Config.from_file(DEPLOY / "embedded.json5")
+    for field in ("mode", "listen/endpoints", "connect/endpoints", "connect/retry",
+                  "scouting/multicast/enabled", "scouting/gossip/enabled"):
+        assert json.loads(shown.get_json(field)) == json.loads(ours.get_json(field)), field
