@@ -1,0 +1,68 @@
+"""The realtime learner's CPU at its full intensity (issue 18): one realtime cart-pole IRAWC run
+whose intensity reaches n_inf = 1 000 sample updates a step early (``n1 = 10``: from step 100),
+the learner's own CPU time (``/proc/<pid>/stat``) taken over 20 s once it is there.
+
+    python -m benchmarks.learner_cpu
+
+Prints the learner's share of a core and its achieved intensity (done / owed) meanwhile. To
+compare two versions side by side, run it in each one after the other (a git worktree of the
+other commit, its folders first on PYTHONPATH as the ``irl`` package).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+import irl.services.learner as learner
+from benchmarks.cpu_share import _cpu_s
+from irl.services.launcher import launch
+from irl.services.process import service_pids
+from irl.services.recordings import iter_messages
+from irl.tools.profiles import CLEAR, build_config
+from tests.conftest import free_port_block
+
+SETTLE_S, MEASURE_S = 15.0, 20.0  # after the first step: n_inf owed from step 100 (10 s)
+
+
+def measure() -> tuple[float, float, int]:
+    """(the learner's CPU share over MEASURE_S, the median done/owed at n_inf, those steps)."""
+    tmp = tempfile.mkdtemp(prefix="irl-lcpu-")
+    cfg = build_config("cartpole-irawc", {
+        "run_id": "lcpu", "recordings_dir": tmp, "clock": "realtime",
+        "stop.duration_s": SETTLE_S + MEASURE_S + 5.0, "stop.trials": CLEAR,
+        "stop.average": CLEAR, "algorithm.n1": 10.0, "zenoh.base_port": free_port_block()})
+    marks: list[tuple[float, float]] = []
+
+    def sample() -> None:
+        log = Path(tmp) / "lcpu.log"
+        while not (log.exists() and "all peers alive: stepping" in log.read_text()):
+            time.sleep(0.1)
+        time.sleep(SETTLE_S)
+        pid = service_pids(tmp)["learner"][-1]
+        for wait in (0.0, MEASURE_S):
+            time.sleep(wait)
+            marks.append((time.monotonic(), _cpu_s(pid) or 0.0))
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    res = launch(cfg, quiet=True)
+    th.join(5)
+    stats = [m for _t, m in iter_messages(res.recording, {"learner/stats"})]
+    full = [m.updates / m.owed for m in stats if m.owed >= cfg.algorithm.n_inf]
+    (ta, ca), (tb, cb) = marks
+    return (cb - ca) / (tb - ta), float(np.median(full)), len(full)
+
+
+def main() -> None:
+    share, ratio, n = measure()
+    print(f"{learner.__file__}: learner CPU at 1 000 updates owed a step {100 * share:.1f} % of "
+          f"a core; done/owed median {ratio:.3f} over {n} steps")
+
+
+if __name__ == "__main__":
+    main()
