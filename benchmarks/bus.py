@@ -9,11 +9,13 @@ JSON; ``Inbox``: the Zenoh callback's queue, the topic and schema checks, ``mode
 over the embedded default Zenoh config (peer mesh on loopback TCP, the control topics at
 REAL_TIME priority, express). The same exchange is also timed with raw bytes on a Zenoh key
 (no pydantic, no Inbox checks, the same callback and queue hand-off), which splits the floor
-into Zenoh's and ours; the two paths alternate in blocks of 50, so that the host's minute
-(its CPU steal comes in bursts) weighs on both alike. Printed: the round trip (one state out,
-its action back) p50 / p99 / max in ms and round trips per second, one at a time as in
-lockstep. The lockstep pipeline does two such exchanges a step (state -> action, transition ->
-weights) and the realtime latency one.
+into Zenoh's and ours, and with raw bytes through Zenoh's own FIFO channel handler pulled by
+``recv()`` (no Python callback, no queue: one thread hand-off fewer at each end; the issue's
+"channel handlers instead of Python callbacks"). The three paths alternate in blocks of 50, so
+that the host's minute (its CPU steal comes in bursts) weighs on all alike. Printed: the round
+trip (one state out, its action back) p50 / p99 / max in ms and round trips per second, one
+at a time as in lockstep. The lockstep pipeline does two such exchanges a step (state ->
+action, transition -> weights) and the realtime latency one.
 
     python -m benchmarks.bus --pause 0.1 --hogs 2 --sched fifo
 
@@ -52,7 +54,7 @@ import numpy as np
 import zenoh
 
 from irl.messages import PROCESSES, Action
-from irl.services.bus import Bus, mesh_peers
+from irl.services.bus import Bus, mesh_settings
 from irl.tools.profiles import build_config
 from tests.conftest import free_port_block
 
@@ -75,6 +77,16 @@ bus.session.declare_subscriber("bench/raw/state",
                                lambda s: states.q.put(("raw", s.payload.to_bytes(), "")))
 pub = bus.session.declare_publisher("bench/raw/action", priority=zenoh.Priority.REAL_TIME,
                                     express=True)
+# The channel path: Zenoh's own FIFO channel instead of a Python callback, pulled by a thread
+# blocked in recv() (the GIL released, as the main thread's wait on the queue releases it).
+chan = bus.session.declare_subscriber("bench/chan/state", zenoh.handlers.FifoChannel(64))
+chan_pub = bus.session.declare_publisher("bench/chan/action", priority=zenoh.Priority.REAL_TIME,
+                                         express=True)
+def chan_echo():
+    while (payload := chan.recv().payload.to_bytes()) != b"stop":
+        chan_pub.put(payload)
+import threading
+threading.Thread(target=chan_echo, daemon=True).start()
 bus.declare_alive()
 if sys.argv[3] == "freeze":
     gc.freeze()
@@ -137,10 +149,13 @@ def unix_mesh(folder: Path) -> dict:
         return f"unixsock-stream/{folder}/{p}.sock"
 
     for p in PROCESSES:
-        conf = {"mode": "peer", "listen": {"endpoints": [endpoint(p)]},
-                "connect": {"endpoints": [endpoint(q) for q in mesh_peers(p)],
-                            "retry": {"period_init_ms": 100, "period_max_ms": 1000}},
-                "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
+        conf: dict = {}
+        for path, value in mesh_settings(p, endpoint).items():  # "a/b/c" -> nested keys
+            *parents, leaf = path.split("/")
+            node = conf
+            for k in parents:
+                node = node.setdefault(k, {})
+            node[leaf] = value
         (folder / f"{p}.json5").write_text(json.dumps(conf))
     return {"zenoh.config_dir": str(folder)}
 
@@ -183,6 +198,21 @@ def raw_path(pub, actions, n: int, pause: float = 0.0) -> list[float]:
         pub.put(payload)
         while actions.q.get(timeout=1.0)[0] != "raw":
             pass
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def channel_path(pub, answers, n: int, pause: float = 0.0) -> list[float]:
+    """Raw bytes out on ``pub``; the answer pulled from Zenoh's FIFO channel ``answers`` by
+    this thread (``recv()``), with no Python callback and no queue between."""
+    payload = json.dumps({"x": X, "step": 0}).encode()
+    out = []
+    for _ in range(n):
+        if pause:
+            time.sleep(pause)
+        t0 = time.perf_counter()
+        pub.put(payload)
+        answers.recv()
         out.append(time.perf_counter() - t0)
     return out
 
@@ -280,19 +310,26 @@ def main() -> None:
             "bench/raw/action", lambda s: actions.q.put(("raw", s.payload.to_bytes(), "")))
         pub = bus.session.declare_publisher("bench/raw/state",
                                             priority=zenoh.Priority.REAL_TIME, express=True)
+        chan_answers = bus.session.declare_subscriber("bench/chan/action",
+                                                      zenoh.handlers.FifoChannel(64))
+        chan_pub = bus.session.declare_publisher("bench/chan/state",
+                                                 priority=zenoh.Priority.REAL_TIME, express=True)
         if not bus.wait_alive(["explorer"], timeout=30):
             raise SystemExit("the echo process did not come up")
         time.sleep(0.5)
         services_path(bus, actions, cfg.run_id, 200)  # warm-up: connections, first messages
         raw_path(pub, actions, 200)
+        channel_path(chan_pub, chan_answers, 200)
         if a.gc == "freeze":
             gc.freeze()
-        svc, raw, step = [], [], 200
+        svc, raw, chan, step = [], [], [], 200
         while len(svc) < a.n:  # alternate blocks: both paths see the same minutes of the host
             k = min(BLOCK, a.n - len(svc))
             svc += services_path(bus, actions, cfg.run_id, k, a.pause, first=step)
             raw += raw_path(pub, actions, k, a.pause)
+            chan += channel_path(chan_pub, chan_answers, k, a.pause)
             step += k
+        chan_pub.put(b"stop")
         pub.put(b"stop")
     finally:
         echo.wait(timeout=10)
@@ -303,6 +340,7 @@ def main() -> None:
     print(f"{a.n} round trips each, one at a time, {a.pause:g} s apart, two processes on "
           f"loopback ({a.link} links, {a.sched}, {a.hogs} CPU hogs):")
     print(f"  raw Zenoh bytes (callback -> queue):             {percentiles(raw)}")
+    print(f"  raw Zenoh bytes (FIFO channel, recv):            {percentiles(chan)}")
     print(f"  the services' path (Bus.publish, Inbox, pydantic): {percentiles(svc)}")
 
 

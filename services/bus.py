@@ -20,8 +20,9 @@ import queue
 import re
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import zenoh
 from pydantic import BaseModel, ValidationError
@@ -88,26 +89,34 @@ def mesh_peers(process: str) -> list[str]:
     return [p for p in PROCESSES if p != process and frozenset({p, process}) not in UNLINKED]
 
 
+def mesh_settings(process: str, endpoint: Callable[[str], str]) -> dict[str, Any]:
+    """The embedded mesh's Zenoh settings for ``process``, as config paths and values, with
+    ``endpoint(p)`` the locator process ``p`` listens on: peer mode, a mesh of every pair but
+    the ``UNLINKED`` (no gossip, which would link those too), no multicast scouting, no
+    router."""
+    return {
+        "mode": "peer",
+        "listen/endpoints": [endpoint(process)],
+        "connect/endpoints": [endpoint(p) for p in mesh_peers(process)],
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": False,
+        # Peers start one after another: retry unreachable ones quickly, not after seconds.
+        "connect/retry": {"period_init_ms": 100, "period_max_ms": 1000},
+    }
+
+
 def zenoh_config(cfg: RunConfig, process: str) -> zenoh.Config:
-    """The process's config file (see zenoh_config_source), or the embedded default: peer
-    mode, explicit loopback TCP endpoints, a mesh of every pair but the ``UNLINKED`` (no
-    gossip, which would link those too), no multicast scouting, no router."""
+    """The process's config file (see zenoh_config_source), or the embedded default: the
+    ``mesh_settings`` over explicit loopback TCP endpoints."""
     src = zenoh_config_source(cfg, process)
     if src is not None:
         return zenoh.Config.from_file(src[1])
     z = cfg.zenoh
-
-    def endpoint(p: str) -> str:
-        return f"tcp/{z.host}:{z.base_port + PROCESSES.index(p)}"
-
     conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint(process)]))
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint(p) for p in mesh_peers(process)]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
-    # Peers start one after another: retry unreachable ones quickly instead of after seconds.
-    conf.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 1000}')
+    settings = mesh_settings(
+        process, lambda p: f"tcp/{z.host}:{z.base_port + PROCESSES.index(p)}")
+    for path, value in settings.items():
+        conf.insert_json5(path, json.dumps(value))
     return conf
 
 
