@@ -48,6 +48,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -187,8 +188,10 @@ def services_path(bus: Bus, actions, run_id: str, n: int, pause: float = 0.0,
     return out
 
 
-def raw_path(pub, actions, n: int, pause: float = 0.0) -> list[float]:
-    """Raw bytes out on ``pub``; the answer arrives in ``actions``' queue marked "raw"."""
+def raw_path(pub, wait: Callable[[], object], n: int, pause: float = 0.0) -> list[float]:
+    """Raw bytes out on ``pub``, then ``wait()`` for the answer: ``queued(actions)`` (the
+    callback and queue) or a FIFO channel's ``recv`` (pulled by this thread, with no Python
+    callback and no queue between)."""
     payload = json.dumps({"x": X, "step": 0}).encode()
     out = []
     for _ in range(n):
@@ -196,25 +199,17 @@ def raw_path(pub, actions, n: int, pause: float = 0.0) -> list[float]:
             time.sleep(pause)
         t0 = time.perf_counter()
         pub.put(payload)
+        wait()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def queued(actions) -> Callable[[], None]:
+    """Wait for the next raw answer in ``actions``' queue (the callback marks it "raw")."""
+    def wait() -> None:
         while actions.q.get(timeout=1.0)[0] != "raw":
             pass
-        out.append(time.perf_counter() - t0)
-    return out
-
-
-def channel_path(pub, answers, n: int, pause: float = 0.0) -> list[float]:
-    """Raw bytes out on ``pub``; the answer pulled from Zenoh's FIFO channel ``answers`` by
-    this thread (``recv()``), with no Python callback and no queue between."""
-    payload = json.dumps({"x": X, "step": 0}).encode()
-    out = []
-    for _ in range(n):
-        if pause:
-            time.sleep(pause)
-        t0 = time.perf_counter()
-        pub.put(payload)
-        answers.recv()
-        out.append(time.perf_counter() - t0)
-    return out
+    return wait
 
 
 def step_floor(n: int, link: str = "tcp") -> None:
@@ -318,16 +313,16 @@ def main() -> None:
             raise SystemExit("the echo process did not come up")
         time.sleep(0.5)
         services_path(bus, actions, cfg.run_id, 200)  # warm-up: connections, first messages
-        raw_path(pub, actions, 200)
-        channel_path(chan_pub, chan_answers, 200)
+        raw_path(pub, queued(actions), 200)
+        raw_path(chan_pub, chan_answers.recv, 200)
         if a.gc == "freeze":
             gc.freeze()
         svc, raw, chan, step = [], [], [], 200
         while len(svc) < a.n:  # alternate blocks: both paths see the same minutes of the host
             k = min(BLOCK, a.n - len(svc))
             svc += services_path(bus, actions, cfg.run_id, k, a.pause, first=step)
-            raw += raw_path(pub, actions, k, a.pause)
-            chan += channel_path(chan_pub, chan_answers, k, a.pause)
+            raw += raw_path(pub, queued(actions), k, a.pause)
+            chan += raw_path(chan_pub, chan_answers.recv, k, a.pause)
             step += k
         chan_pub.put(b"stop")
         pub.put(b"stop")
