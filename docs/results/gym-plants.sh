@@ -15,8 +15,12 @@ python -m benchmarks.against_sac --plant gym:Pendulum-v1 --threshold -1.0 --repo
   --plot docs/results/against-sac-Pendulum-v1/pendulum.png
 # InvertedDoublePendulum-v5 (MuJoCo): the same plant time for every learner (--steps) and the
 # trial's return as the measure (its reward is ~9.3 a step however long the poles stand). SAC
-# needs some 10^5 steps: about 35 minutes of a core a seed. Not run yet (docs/results.md).
-I=(--plant gym:InvertedDoublePendulum-v5 --measure return --threshold 9100 --steps 100000)
-python -m benchmarks.against_sac "${I[@]}" --greedy 20 --profiles gym-idp-irawc --seeds 1 2 3 4 5
+# needs some 10^5 steps: about 35 minutes of a core a seed. The trial cap only keeps the
+# budget of steps the stop rule (the default of 300 trials would end IRAWC's short trials first).
+I=(--plant gym:InvertedDoublePendulum-v5 --measure return --threshold 9100 --steps 100000
+   --trials 20000 --greedy 20 --seeds 1 2 3 4 5 --jobs 2)
+python -m benchmarks.against_sac "${I[@]}" --profiles gym-idp-irawc
+python -m benchmarks.against_sac "${I[@]}" --no-sac --profiles gym-idp-irawc --tag big \
+  --set algorithm.hidden_actor=40 --set algorithm.hidden_critic=80
 python -m benchmarks.against_sac "${I[@]}" --report \
   --plot docs/results/against-sac-InvertedDoublePendulum-v5/idp.png
