@@ -8,17 +8,25 @@ recorder's defaults: zstd chunks flushed every 0.5 s, message indexes, the views
 Prints each channel's compressed bytes per step, the message indexes' share, and the file's
 bytes per step rewritten with the same messages, chunked as the recorder chunks them, under: the
 recorder's settings; no message indexes; zstd levels 9 and 19 (the mcap writer uses 3).
+
+Then the weights channel's floor, for a realtime recording (which keeps every version, as a
+replay cannot relearn them): its versions compressed as a stream (zstd 19, one frame per the
+recorder's 0.5 s chunk) as JSON (as recorded), as float64 bytes, and as the XOR of each
+version's float64 bits with the previous version's (what changes between versions; every bit
+kept, as a bit-exact replay needs).
 """
 
 from __future__ import annotations
 
 import argparse
 import io
+import json
 import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
 import zstandard
 from mcap import writer as mcap_writer
 from mcap.reader import make_reader
@@ -105,6 +113,38 @@ def main() -> None:
         size = _rewrite(schemas, channels, msgs, index, level)
         print(f"  rewritten, {label:<42} {size / steps:6.0f} B per step "
               f"({time.perf_counter() - t:.2f} s to write)")
+
+    weights = [(m.log_time, json.loads(m.data)["weights"]) for c, m in msgs
+               if channels[c][0].topic.endswith("/learner/weights")]
+    if len(weights) > 1:
+        weights_floor(weights, steps)
+
+
+def weights_floor(weights: list[tuple[int, list[float]]], steps: int) -> None:
+    """The weights' bytes per step under three encodings, each compressed per 0.5 s chunk."""
+    w = np.array([v for _t, v in weights], dtype=np.float64)
+    bits = w.view(np.uint64)
+    xor = np.vstack([bits[:1], bits[1:] ^ bits[:-1]])
+    chunk = np.array([t for t, _v in weights]) // 500_000_000
+    z = zstandard.ZstdCompressor(level=19)
+    json_rows = [json.dumps(v).encode() for _t, v in weights]
+
+    def size(rows) -> float:
+        out = 0
+        for k in np.unique(chunk):
+            out += len(z.compress(b"".join(r for r, c in zip(rows, chunk, strict=True)
+                                           if c == k)))
+        return out / steps
+
+    zero = (xor == 0).mean()
+    lead = np.array([(int(x).bit_length() + 7) // 8 for x in xor[1:].ravel()])
+    print(f"  weights: {len(w)} versions ({len(w) / steps:.2f} per step) of {w.shape[1]} "
+          f"float64; between versions {zero:.1%} of them unchanged, the XOR of the changed "
+          f"ones {lead[lead > 0].mean():.2f} significant bytes of 8 on average")
+    for label, rows in (("JSON (as recorded)", json_rows),
+                        ("float64 bytes", [r.tobytes() for r in w]),
+                        ("XOR with the previous version", [r.tobytes() for r in xor])):
+        print(f"    {label:<32} zstd 19 per chunk: {size(rows):7.1f} B per step")
 
 
 if __name__ == "__main__":
