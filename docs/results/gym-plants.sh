@@ -24,3 +24,13 @@ python -m benchmarks.against_sac "${I[@]}" --no-sac --profiles gym-idp-irawc --t
   --set algorithm.hidden_actor=40 --set algorithm.hidden_critic=80
 python -m benchmarks.against_sac "${I[@]}" --report \
   --plot docs/results/against-sac-InvertedDoublePendulum-v5/idp.png
+# The screen on seed 1: one change at a time, none learned (docs/results.md).
+SC=(--plant gym:InvertedDoublePendulum-v5 --measure return --threshold 9100 --steps 100000
+    --trials 20000 --greedy 20 --seeds 1 --jobs 1 --no-sac --profiles gym-idp-irawc
+    --out docs/results/against-sac-InvertedDoublePendulum-v5/screen)
+python -m benchmarks.against_sac "${SC[@]}" --tag v005 --set distribution.variance=0.05
+python -m benchmarks.against_sac "${SC[@]}" --tag v1 --set distribution.variance=1.0
+python -m benchmarks.against_sac "${SC[@]}" --tag g099 --set algorithm.gamma=0.99
+python -m benchmarks.against_sac "${SC[@]}" --tag v005-g099 --set distribution.variance=0.05 \
+  --set algorithm.gamma=0.99
+python -m benchmarks.against_sac "${SC[@]}" --report
