@@ -11,7 +11,7 @@ recorder's settings; no message indexes; zstd levels 9 and 19 (the mcap writer u
 
 Then the weights channel's floor, for a realtime recording (which keeps every version, as a
 replay cannot relearn them): its versions compressed as a stream (zstd 19, one frame per the
-recorder's 0.5 s chunk) as JSON (as recorded), as float64 bytes, and as the XOR of each
+recorder's 0.5 s chunk) as a JSON list of the numbers, as float64 bytes, and as the XOR of each
 version's float64 bits with the previous version's (what changes between versions; every bit
 kept, as a bit-exact replay needs).
 """
@@ -141,7 +141,7 @@ def weights_floor(weights: list[tuple[int, list[float]]], steps: int) -> None:
     print(f"  weights: {len(w)} versions ({len(w) / steps:.2f} per step) of {w.shape[1]} "
           f"float64; between versions {zero:.1%} of them unchanged, the XOR of the changed "
           f"ones {lead[lead > 0].mean():.2f} significant bytes of 8 on average")
-    for label, rows in (("JSON (as recorded)", json_rows),
+    for label, rows in (("the weights as a JSON list", json_rows),
                         ("float64 bytes", [r.tobytes() for r in w]),
                         ("XOR with the previous version", [r.tobytes() for r in xor])):
         print(f"    {label:<32} zstd 19 per chunk: {size(rows):7.1f} B per step")
