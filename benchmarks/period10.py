@@ -14,37 +14,15 @@ a bare sleeping loop by up to 21 ms).
 from __future__ import annotations
 
 import argparse
-import os
 import tempfile
-import threading
-import time
 
 import numpy as np
 
 from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
+from irl.tools.hoststeal import StealSampler
 from irl.tools.profiles import CLEAR, build_config
 from tests.conftest import free_port_block
-
-
-class StealSampler(threading.Thread):
-    """(wall time, steal ticks of all CPUs) every ``every`` seconds until stopped."""
-
-    def __init__(self, every: float = 0.02) -> None:
-        super().__init__(daemon=True)
-        self.every, self.samples, self.done = every, [], threading.Event()
-
-    def run(self) -> None:
-        while not self.done.wait(self.every):
-            with open("/proc/stat") as f:
-                self.samples.append((time.time(), int(f.readline().split()[8])))
-
-    def stolen_ms(self, t0: float, t1: float) -> float:
-        """Milliseconds stolen between the samples around [t0, t1]."""
-        a = np.array(self.samples)
-        i, j = np.searchsorted(a[:, 0], [t0, t1])
-        j = min(j, len(a) - 1)
-        return float(a[j, 1] - a[max(i - 1, 0), 1]) * 1e3 / os.sysconf("SC_CLK_TCK")
 
 
 def main() -> None:
@@ -66,7 +44,7 @@ def main() -> None:
     try:
         res = launch(cfg, quiet=True)
     finally:
-        steal.done.set()
+        steal.stop()
     st = [m for _t, m in iter_messages(res.recording, {"plant/state"})]
     t = np.array([s.wall_time for s in st])
     dev = np.abs(np.diff(t) * 1e3 - 10.0)
@@ -80,7 +58,7 @@ def main() -> None:
           f"over the run (both vCPUs)")
     # Each miss against the steal around it, and how often any 60 ms of the run has that much
     # steal (a miss in a burst is telling only if bursts are rare)
-    around = np.array([steal.stolen_ms(s.wall_time - 0.03, s.wall_time + 0.03) for s in st])
+    around = steal.stolen_around(t, 0.03)
     missed = np.array([s.action_missed for s in st])
     for s, ms in zip(np.array(st, dtype=object)[missed], around[missed], strict=True):
         print(f"  missed at {s.wall_time - t[0]:7.2f} s: {ms:.0f} ms stolen in the 60 ms around it")

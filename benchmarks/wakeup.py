@@ -25,6 +25,8 @@ import time
 
 import numpy as np
 
+from irl.tools.hoststeal import steal_ticks
+
 
 def set_sched(sched: str) -> str:
     """The loop's scheduling class as the control processes ask for theirs
@@ -57,13 +59,6 @@ def lateness(period: float, seconds: float, spin: float) -> np.ndarray:
         wait_until(deadline, spin)
         late[k] = time.monotonic() - deadline
     return late
-
-
-def steal_ticks() -> int:
-    """The CPU time the hypervisor gave to others while our vCPUs wanted it (``/proc/stat``,
-    in clock ticks, all CPUs)."""
-    with open("/proc/stat") as f:
-        return int(f.readline().split()[8])
 
 
 def main() -> None:
