@@ -2,7 +2,7 @@
 
     python -m benchmarks.cpu_share [--shares 100 30 10 3] [--seeds 1 2 3 4 5]
                                    [--profiles cartpole-irawc ...] [--after 100] [--jobs 1]
-                                   [--out DIR]
+                                   [--out DIR] [--resume RECORDING]
 
 Each run is a realtime launch (the thesis's 0.1 s period) to the profile's threshold and
 ``--after`` trials more (a stop rule in plant terms: its length is plant time, which a realtime
@@ -17,6 +17,11 @@ Per run, ``DIR/<profile>-share<k>-seed<n>.json``: trials and plant minutes to th
 the average and bound hits of the ``--after`` trials after it, the learner's achieved intensity
 (sample updates done / owed per step, from ``learner/stats``: median and quartiles), deadline
 misses, the measured share. A run whose file exists is skipped (the command resumes).
+A run cut short (stopped before its stop rule: no file) is continued with ``--resume
+RECORDING`` and its profile, share and seed: a new launch whose learner starts from the cut
+run's checkpoint (``persist.resume``, as ``irl launch --resume``) runs the trials still owed,
+and the file is over both recordings' trials, less the one the cut ended (it says so under
+``resumed``; its measured share is the continuation's).
 ``--report`` prints, from those files, one markdown table: each run beside the lockstep run of
 the same profile and seed (``--lockstep DIR``: the cart-pole sweep's folder), then per profile
 and share the medians over seeds.
@@ -133,17 +138,29 @@ class Share(threading.Thread):
 
 
 def run_one(profile: str, share: float, seed: int, after: int, out: Path,
-            max_trials: int = 4000) -> dict:
+            max_trials: int = 4000, resume: Path | None = None) -> dict:
+    """One realtime run to the threshold and ``after`` trials more (or ``max_trials``), its
+    row written to ``out``. ``resume``: the recording of this run cut short (``--resume``),
+    continued by a new launch (``persist.resume``: the learner starts from its checkpoint)
+    for the trials it still owed; the row is over both recordings' trials."""
     path = out / f"{profile}-share{share:g}-seed{seed}.json"
     if path.exists():
         return json.loads(path.read_text())
     tmp = tempfile.mkdtemp(prefix="irl-share-")
     base = build_config(profile)
     thr = threshold(base.plant.name)
-    cfg = build_config(profile, {
-        "run_id": f"share{share:g}-s{seed}".replace(".", "p"), "seed": seed, "recordings_dir": tmp,
-        "clock": "realtime", "stop.average": thr, "stop.after_average": after,
-        "stop.trials": max_trials, "zenoh.base_port": free_port_block()})
+    before = _whole_trials(resume) if resume is not None else []
+    run_id = f"share{share:g}-s{seed}".replace(".", "p")
+    overrides = {
+        "run_id": run_id + (f"-r{len(before)}" if resume is not None else ""), "seed": seed,
+        "recordings_dir": tmp, "clock": "realtime", "stop.average": thr,
+        "stop.after_average": after, "stop.trials": max_trials - len(before),
+        "zenoh.base_port": free_port_block()}
+    if resume is not None:
+        overrides["persist.resume"] = str(resume.resolve())
+    cfg = build_config(profile, overrides)
+    if resume is not None:
+        _check_continues(resume, cfg, run_id)
     holder = Share(tmp, Path(tmp) / f"{cfg.run_id}.log", None if share >= 100 else share)
     holder.start()
     error = None
@@ -158,7 +175,8 @@ def run_one(profile: str, share: float, seed: int, after: int, out: Path,
         raise SystemExit(f"{profile} share {share:g} % seed {seed}: interrupted, not written")
     recording = Path(tmp) / f"{cfg.run_id}.mcap" if res is None else res.recording
     try:
-        row = row_of(recording, profile, share, seed, after, thr, cfg.plant.dt)
+        row = row_of([*([resume] if resume is not None else []), recording], profile, share,
+                     seed, after, thr, cfg.plant.dt)
     except Exception:
         if error is None:
             raise
@@ -166,11 +184,31 @@ def run_one(profile: str, share: float, seed: int, after: int, out: Path,
     if error is not None and not _completed(row, max_trials):
         raise RuntimeError(error)  # failed before its stop rule: not a result
     row.update(measured)
+    if resume is not None:  # the learner's CPU above is the continuation's only
+        row["resumed"] = {"from": resume.name, "trials_before": len(before),
+                          "share_measured_over": "the continuation"}
     if error is not None:  # kept, and said: e.g. a learner killed in its teardown, its work done
         row["launch_error"] = error
     out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(row, indent=1))
     return row
+
+
+def _whole_trials(recording: Path) -> list:
+    """The trials of a recording that ended by the plant's rules: not the one cut by the stop."""
+    return [t for t in load(recording).trials if t.reason != "stopped"]
+
+
+def _check_continues(recording: Path, cfg, run_id: str) -> None:
+    """One line, before anything starts, if ``recording`` is not this run cut short."""
+    from irl.services.restore import check_resumable, recording_config
+
+    src, _ = recording_config(recording)
+    if (src.run_id, src.seed, src.algorithm.name) != (run_id, cfg.seed, cfg.algorithm.name):
+        raise SystemExit(f"--resume {recording}: run {src.run_id} (seed {src.seed}, "
+                         f"{src.algorithm.name}), not {run_id} (seed {cfg.seed}, "
+                         f"{cfg.algorithm.name})")
+    check_resumable(recording, cfg)
 
 
 def _completed(row: dict, max_trials: int) -> bool:
@@ -180,18 +218,20 @@ def _completed(row: dict, max_trials: int) -> bool:
     return row["trials"] >= max_trials or (hit is not None and row["trials"] >= hit + row["after"])
 
 
-def row_of(recording: Path, profile: str, share: float, seed: int, after: int, thr: float,
-           dt: float) -> dict:
-    """A realtime run's figures from its recording: trials and plant minutes to ``thr``, the
+def row_of(recordings: list[Path], profile: str, share: float, seed: int, after: int,
+           thr: float, dt: float) -> dict:
+    """A realtime run's figures from its recording (after any it continued, ``--resume``: their
+    trials first, less the one each was cut in): trials and plant minutes to ``thr``, the
     trials after it, the learner's achieved intensity, the deadline misses."""
-    rec = load(recording)
-    r, s = np.array(rec.rewards), np.array(rec.steps)
+    ends = [t for p in recordings[:-1] for t in _whole_trials(p)] + load(recordings[-1]).trials
+    r = np.array([t.total_reward for t in ends])
+    s = np.array([t.steps for t in ends])
     hit = trials_to_threshold(r, s, thr)
-    stats = [m for _t, m in iter_messages(recording, {"learner/stats"})]
+    stats = [m for p in recordings for _t, m in iter_messages(p, {"learner/stats"})]
     ratio = np.array([m.updates / m.owed for m in stats if m.owed])
     owed = sum(m.owed for m in stats)
-    states = [m for _t, m in iter_messages(recording, {"plant/state"})]
-    ends = rec.trials
+    misses = [m[-1].deadline_misses if (m := [x for _t, x in iter_messages(p, {"plant/state"})])
+              else None for p in recordings]
     after_hit = bool(hit) and hit < len(r)  # a cap can end the run at the threshold itself
     return {
         "profile": profile, "share_pct": share, "seed": seed, "trials": len(r), "after": after,
@@ -206,7 +246,7 @@ def row_of(recording: Path, profile: str, share: float, seed: int, after: int, t
                       # all the run's updates done over all owed: the median hides a learner
                       # that does its work in a few steps and none in most (a tiny quota)
                       "overall": sum(m.updates for m in stats) / owed if owed else None},
-        "deadline_misses": states[-1].deadline_misses if states else None,
+        "deadline_misses": None if None in misses else sum(misses),
         "share_measured_from": "stepping",  # older files: over the learner's life, start-up too
         "trial_steps": s.tolist(), "trial_rewards": r.tolist(),  # the learning curve
     }
@@ -399,6 +439,9 @@ def main() -> None:
                     "learns (and for a quick check of the harness)")
     ap.add_argument("--jobs", type=int, default=1, help="runs at once, each its own process")
     ap.add_argument("--out", type=Path, default=Path("docs/results/cpu-share"))
+    ap.add_argument("--resume", type=Path, metavar="RECORDING", help="continue the run of this "
+                    "recording, cut short (one profile, share and seed): a new launch from its "
+                    "learner's checkpoint for the trials it still owed")
     ap.add_argument("--report", action="store_true", help="print the table of the runs in "
                     "--out and stop")
     ap.add_argument("--plot", nargs=2, metavar=("PROFILE", "PNG"),
@@ -421,6 +464,11 @@ def main() -> None:
         raise SystemExit(f"no cgroup v1 cpu controller at {CGROUP_CPU}: shares below 100 % "
                          "cannot be held")
     todo = [(p, sh, k) for p in a.profiles for sh in a.shares for k in a.seeds]
+    if a.resume is not None:
+        if len(todo) != 1:
+            raise SystemExit("--resume continues one run: give one profile, share and seed")
+        print(_line(run_one(*todo[0], a.after, a.out, a.max_trials, a.resume)), flush=True)
+        return
     if a.jobs > 1:
         with ThreadPoolExecutor(a.jobs) as pool:
             futures = []
