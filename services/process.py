@@ -32,17 +32,28 @@ class StopFlag:
 
     def __init__(self) -> None:
         self.set = False
+        self.at: float | None = None  # when it was set (monotonic)
+        self._told = False
         self._parent = os.getppid()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
 
     def _on_signal(self, _sig, _frame) -> None:
         self.set = True
+        self.at = self.at or time.monotonic()
 
     def __call__(self) -> bool:
         if not self.set and os.getppid() != self._parent:
-            self.set = True
+            self.set, self.at = True, time.monotonic()
         return self.set
+
+    def overdue(self, seconds: float) -> bool:
+        """True once, when a loop still runs ``seconds`` after the stop: for a line in the log
+        that says what keeps it (a stop that never comes shows as no line at all)."""
+        if self._told or self.at is None or time.monotonic() - self.at < seconds:
+            return False
+        self._told = True
+        return True
 
 
 def raise_priority(log: logging.Logger, increment: int = -10, *, fifo: bool = False) -> None:

@@ -40,3 +40,25 @@ def test_the_stacks_signal_never_kills_a_service_even_in_its_teardown():
     assert p.returncode == 0, p.stderr
     assert "still here" in p.stdout
     assert "most recent call first" in p.stderr  # the first signal did write the stacks
+
+
+def test_a_stop_flag_says_once_when_a_loop_outlives_the_stop(monkeypatch) -> None:
+    """``StopFlag.overdue``: the explorer's drain logs one line if it runs on after a stop."""
+    import signal
+
+    from irl.services import process
+
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        stop = process.StopFlag()
+        now = [100.0]
+        monkeypatch.setattr(process.time, "monotonic", lambda: now[0])
+        assert not stop() and not stop.overdue(2.0)  # not stopped: never overdue
+        stop._on_signal(signal.SIGTERM, None)
+        now[0] = 101.0
+        assert stop() and not stop.overdue(2.0)
+        now[0] = 102.5
+        assert stop.overdue(2.0) and not stop.overdue(2.0)  # once
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
