@@ -9,9 +9,11 @@ JSON; ``Inbox``: the Zenoh callback's queue, the topic and schema checks, ``mode
 over the embedded default Zenoh config (peer mesh on loopback TCP, the control topics at
 REAL_TIME priority, express). The same exchange is also timed with raw bytes on a Zenoh key
 (no pydantic, no Inbox checks, the same callback and queue hand-off), which splits the floor
-into Zenoh's and ours, and with raw bytes through Zenoh's own FIFO channel handler pulled by
-``recv()`` (no Python callback, no queue: one thread hand-off fewer at each end; the issue's
-"channel handlers instead of Python callbacks"). The three paths alternate in blocks of 50, so
+into Zenoh's and ours, once with Zenoh's default publisher settings and once with the
+services' (congestion control BLOCK, the encoding with its schema), and with raw bytes
+through Zenoh's own FIFO channel handler pulled by ``recv()`` (no Python callback, no queue:
+one thread hand-off fewer at each end; the issue's "channel handlers instead of Python
+callbacks"). The four paths alternate in blocks of 50, so
 that the host's minute (its CPU steal comes in bursts) weighs on all alike. Printed: the round
 trip (one state out, its action back) p50 / p99 / max in ms and round trips per second, one
 at a time as in lockstep. The lockstep pipeline does two such exchanges a step (state ->
@@ -78,6 +80,14 @@ bus.session.declare_subscriber("bench/raw/state",
                                lambda s: states.q.put(("raw", s.payload.to_bytes(), "")))
 pub = bus.session.declare_publisher("bench/raw/action", priority=zenoh.Priority.REAL_TIME,
                                     express=True)
+# The raw path again with the services' publisher settings (congestion control BLOCK, the
+# encoding with its schema), so that what the settings cost is told from what our Python does.
+bus.session.declare_subscriber("bench/rawb/state",
+                               lambda s: states.q.put(("rawb", s.payload.to_bytes(), "")))
+pub_b = bus.session.declare_publisher(
+    "bench/rawb/action", priority=zenoh.Priority.REAL_TIME, express=True,
+    congestion_control=zenoh.CongestionControl.BLOCK,
+    encoding=zenoh.Encoding.APPLICATION_JSON.with_schema("irl.Action/1"))
 # The channel path: Zenoh's own FIFO channel instead of a Python callback, pulled by a thread
 # blocked in recv() (the GIL released, as the main thread's wait on the queue releases it).
 chan = bus.session.declare_subscriber("bench/chan/state", zenoh.handlers.FifoChannel(64))
@@ -97,6 +107,9 @@ while True:
         if payload == b"stop":
             break
         pub.put(payload)
+        continue
+    if k == "rawb":
+        pub_b.put(payload)
         continue
     t = topic_of(k)  # the checks of Inbox.get_raw, then Inbox.get's decode
     if t is None or encoding != t.encoding:
@@ -204,10 +217,10 @@ def raw_path(pub, wait: Callable[[], object], n: int, pause: float = 0.0) -> lis
     return out
 
 
-def queued(actions) -> Callable[[], None]:
-    """Wait for the next raw answer in ``actions``' queue (the callback marks it "raw")."""
+def queued(actions, mark: str = "raw") -> Callable[[], None]:
+    """Wait for the next raw answer in ``actions``' queue (the callback marks it ``mark``)."""
     def wait() -> None:
-        while actions.q.get(timeout=1.0)[0] != "raw":
+        while actions.q.get(timeout=1.0)[0] != mark:
             pass
     return wait
 
@@ -305,6 +318,12 @@ def main() -> None:
             "bench/raw/action", lambda s: actions.q.put(("raw", s.payload.to_bytes(), "")))
         pub = bus.session.declare_publisher("bench/raw/state",
                                             priority=zenoh.Priority.REAL_TIME, express=True)
+        bus.session.declare_subscriber(
+            "bench/rawb/action", lambda s: actions.q.put(("rawb", s.payload.to_bytes(), "")))
+        pub_b = bus.session.declare_publisher(
+            "bench/rawb/state", priority=zenoh.Priority.REAL_TIME, express=True,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            encoding=zenoh.Encoding.APPLICATION_JSON.with_schema("irl.PlantState/1"))
         chan_answers = bus.session.declare_subscriber("bench/chan/action",
                                                       zenoh.handlers.FifoChannel(64))
         chan_pub = bus.session.declare_publisher("bench/chan/state",
@@ -314,14 +333,16 @@ def main() -> None:
         time.sleep(0.5)
         services_path(bus, actions, cfg.run_id, 200)  # warm-up: connections, first messages
         raw_path(pub, queued(actions), 200)
+        raw_path(pub_b, queued(actions, "rawb"), 200)
         raw_path(chan_pub, chan_answers.recv, 200)
         if a.gc == "freeze":
             gc.freeze()
-        svc, raw, chan, step = [], [], [], 200
+        svc, raw, raw_b, chan, step = [], [], [], [], 200
         while len(svc) < a.n:  # alternate blocks: both paths see the same minutes of the host
             k = min(BLOCK, a.n - len(svc))
             svc += services_path(bus, actions, cfg.run_id, k, a.pause, first=step)
             raw += raw_path(pub, queued(actions), k, a.pause)
+            raw_b += raw_path(pub_b, queued(actions, "rawb"), k, a.pause)
             chan += raw_path(chan_pub, chan_answers.recv, k, a.pause)
             step += k
         chan_pub.put(b"stop")
@@ -335,6 +356,7 @@ def main() -> None:
     print(f"{a.n} round trips each, one at a time, {a.pause:g} s apart, two processes on "
           f"loopback ({a.link} links, {a.sched}, {a.hogs} CPU hogs):")
     print(f"  raw Zenoh bytes (callback -> queue):             {percentiles(raw)}")
+    print(f"  the same, the services' publisher settings:      {percentiles(raw_b)}")
     print(f"  raw Zenoh bytes (FIFO channel, recv):            {percentiles(chan)}")
     print(f"  the services' path (Bus.publish, Inbox, pydantic): {percentiles(svc)}")
 

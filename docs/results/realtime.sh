@@ -22,6 +22,11 @@ python -m benchmarks.cpu_share --profiles cartpole-irawc-lambda --shares 100 \
     --jobs 3 --max-trials 300 --seeds 1 2 3 4 5 "${common[@]}"
 python -m benchmarks.cpu_share --profiles cartpole-sirawc --shares 100 \
     --jobs 5 --max-trials 1000 --seeds 1 2 3 4 5 "${common[@]}"
+# (Seeds 2 and 5 of that line were cut at a session's end, after 859 and 709 trials, and
+# continued from their recordings, the learner from its checkpoint, for the trials still owed:
+#   python -m benchmarks.cpu_share --profiles cartpole-sirawc --shares 100 --seeds 5 \
+#       --max-trials 1000 --resume /tmp/irl-share-.../share100-s5.mcap "${common[@]}"
+# A run cut anew is continued the same way; one run anew needs no --resume.)
 # Robot Weightlifting with ILRAWC, 3 seeds.
 python -m benchmarks.cpu_share --profiles lift-ilrawc --shares 100 --jobs 3 --max-trials 1500 \
     --seeds 1 2 3 "${common[@]}"
