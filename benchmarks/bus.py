@@ -56,20 +56,20 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from irl.messages import PROCESSES, Action
+from irl.messages import PROCESSES, Action, PlantState, topic_of
 from irl.services.bus import Bus, mesh_settings
 from irl.tools.profiles import build_config
 from tests.conftest import free_port_block
 
 ECHO = """
-import json, os, sys
+import json, os, queue, sys
 import zenoh
 if sys.argv[2] == "fifo":  # before the session, so that its threads inherit it
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
 if sys.argv[3] == "freeze":
     import gc
 from irl.core.config import RunConfig
-from irl.messages import PlantState, topic_of
+from irl.messages import Action, PlantState, topic_of
 from irl.services.bus import Bus
 cfg = RunConfig.model_validate(json.loads(sys.argv[1]))
 bus = Bus(cfg, "explorer")
@@ -101,8 +101,24 @@ threading.Thread(target=chan_echo, daemon=True).start()
 bus.declare_alive()
 if sys.argv[3] == "freeze":
     gc.freeze()
+PAUSE, PREWARM = float(sys.argv[4]), float(sys.argv[5]) / 1000.0
+last_state, warmed = None, False
+def prewarm():  # the services' Python of one answer, on the last state, nothing sent
+    s = states.decode(last_state, PlantState, cfg.run_id)
+    topic_of(f"irl/{cfg.run_id}/plant/state")
+    Action(run_id=cfg.run_id, seq=0, plant_time=s.plant_time, wall_time=0.0, step=s.step,
+           u=[0.0], theta=[0.0], logphi=-1.6, weights_version=s.step).model_dump_json()
 while True:
-    k, payload, encoding = states.q.get()
+    if warmed:  # the prewarmed path: asleep until PREWARM before the next state, warm, wait
+        warmed = False
+        try:
+            item = states.q.get(timeout=PAUSE - PREWARM)
+        except queue.Empty:
+            prewarm()
+            item = states.q.get()
+    else:
+        item = states.q.get()
+    k, payload, encoding = item
     if k == "raw":
         if payload == b"stop":
             break
@@ -117,6 +133,8 @@ while True:
     s = states.decode(payload, PlantState, cfg.run_id)
     bus.publish("explorer/action", s.plant_time, step=s.step, u=[0.0], theta=[0.0],
                 logphi=-1.6, weights_version=s.step)
+    if s.reward == 0.25:  # the plant asks for the prewarmed path's next wait
+        last_state, warmed = payload, True
 bus.close()
 """
 
@@ -187,14 +205,27 @@ def percentiles(rtt: list[float]) -> str:
 
 
 def services_path(bus: Bus, actions, run_id: str, n: int, pause: float = 0.0,
-                  first: int = 0) -> list[float]:
+                  first: int = 0, prewarm: float = 0.0) -> list[float]:
+    """The services' round trip; with ``prewarm`` (s), both sides first run their Python of
+    one exchange on a dummy message that long before the state goes out (nothing sent)."""
     out = []
+    answer = Action(run_id=run_id, seq=0, plant_time=0.0, wall_time=0.0, step=0, u=[0.0],
+                    theta=[0.0], logphi=-1.6, weights_version=0).model_dump_json().encode()
     for k in range(first, first + n):
-        if pause:
+        if prewarm:
+            due = time.monotonic() + pause
+            time.sleep(max(0.0, due - prewarm - time.monotonic()))
+            PlantState(run_id=run_id, seq=0, plant_time=0.0, wall_time=time.time(), step=k,
+                       trial=0, trial_step=k, x=X, reward=0.25,
+                       deadline_misses=0).model_dump_json()
+            topic_of(f"irl/{run_id}/explorer/action")
+            actions.decode(answer, Action, run_id)
+            time.sleep(max(0.0, due - time.monotonic()))
+        elif pause:
             time.sleep(pause)
         t0 = time.perf_counter()
-        bus.publish("plant/state", 0.1 * k, step=k, trial=0, trial_step=k, x=X, reward=0.5,
-                    deadline_misses=0)
+        bus.publish("plant/state", 0.1 * k, step=k, trial=0, trial_step=k, x=X,
+                    reward=0.25 if prewarm else 0.5, deadline_misses=0)
         while actions.get(Action, run_id, timeout=1.0).step != k:
             pass
         out.append(time.perf_counter() - t0)
@@ -295,6 +326,9 @@ def main() -> None:
     ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside it")
     ap.add_argument("--gc", choices=["default", "freeze"], default="default",
                     help="freeze: gc.freeze() in both processes once they are up")
+    ap.add_argument("--prewarm", type=float, default=0.0,
+                    help="ms: a fifth path, the services' with both sides' Python run on a "
+                    "dummy message this long before each state (needs --pause)")
     ap.add_argument("--link", choices=["tcp", "unix"], default="tcp",
                     help="the mesh's transport: loopback TCP (the embedded default) or Unix "
                     "domain sockets")
@@ -310,7 +344,7 @@ def main() -> None:
     if a.sched == "fifo":
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
     echo = subprocess.Popen([sys.executable, "-c", ECHO, cfg.model_dump_json(), a.sched,
-                             a.gc])
+                             a.gc, str(a.pause), str(a.prewarm)])
     bus = Bus(cfg, "plant")
     try:
         actions = bus.subscribe("explorer/action")
@@ -337,10 +371,14 @@ def main() -> None:
         raw_path(chan_pub, chan_answers.recv, 200)
         if a.gc == "freeze":
             gc.freeze()
-        svc, raw, raw_b, chan, step = [], [], [], [], 200
+        svc, warm, raw, raw_b, chan, step = [], [], [], [], [], 200
         while len(svc) < a.n:  # alternate blocks: both paths see the same minutes of the host
             k = min(BLOCK, a.n - len(svc))
             svc += services_path(bus, actions, cfg.run_id, k, a.pause, first=step)
+            if a.prewarm:
+                warm += services_path(bus, actions, cfg.run_id, k, a.pause, first=step + k,
+                                      prewarm=a.prewarm / 1000.0)
+                step += k
             raw += raw_path(pub, queued(actions), k, a.pause)
             raw_b += raw_path(pub_b, queued(actions, "rawb"), k, a.pause)
             chan += raw_path(chan_pub, chan_answers.recv, k, a.pause)
@@ -359,6 +397,8 @@ def main() -> None:
     print(f"  the same, the services' publisher settings:      {percentiles(raw_b)}")
     print(f"  raw Zenoh bytes (FIFO channel, recv):            {percentiles(chan)}")
     print(f"  the services' path (Bus.publish, Inbox, pydantic): {percentiles(svc)}")
+    if warm:
+        print(f"  the same, both sides prewarmed {a.prewarm:g} ms before: {percentiles(warm)}")
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
 from irl.services.store import TRANSITIONS, store_dir_of
 from irl.services.transition_log import read_log
+from irl.tools.hoststeal import StealSampler
 from irl.tools.profiles import CLEAR, build_config
 from tests.conftest import free_port_block
 
@@ -66,7 +67,7 @@ def lockstep(trials: int) -> None:
 
 def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
                   spin_ms: float = 0.0, live: LiveConfig | None = None,
-                  watched: bool = True, warm_ms: float = 0.0) -> dict:
+                  watched: bool = True, warm_ms: float = 0.0, prewarm_ms: float = 0.0) -> dict:
     tmp = tempfile.mkdtemp()
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
     cfg = build_config("cartpole-irawc", {
@@ -74,13 +75,16 @@ def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = 
         "stop.duration_s": seconds, "stop.trials": CLEAR, "stop.average": CLEAR,
         "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
         "zenoh.base_port": free_port_block(), "zenoh.control_qos": qos, "control_sched": sched,
-        "deadline_spin_ms": spin_ms, "warm_wait_ms": warm_ms,
+        "deadline_spin_ms": spin_ms, "warm_wait_ms": warm_ms, "prewarm_ms": prewarm_ms,
         **({} if live is None else {"live": live.model_dump()})})
     # The watching user is a process of its own, as a Foxglove app or a browser would be.
     watcher = _WatcherProcess(live) if live is not None and watched else None
+    steal = StealSampler()  # the host's stalls, told from ours (tools/hoststeal.py)
+    steal.start()
     try:
         res = launch(cfg, quiet=True)
     finally:
+        steal.stop()
         load = os.getloadavg()
         for b in burners:
             b.kill()
@@ -89,40 +93,61 @@ def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = 
     st = _states(res.recording)
     t = np.array([s.wall_time for s in st])
     dev = np.abs(np.diff(t) * 1e3 - 100.0)
-    lat = np.array([s.action_latency for s in st if s.action_latency is not None]) * 1e3
+    answered = [k for k in range(1, len(st)) if st[k].action_latency is not None]
+    lat = np.array([st[k].action_latency for k in answered]) * 1e3
+    # An exchange is calm when no clock tick was stolen within 30 ms of the state it answered.
+    calm = steal.stolen_around(t[np.array(answered, dtype=int) - 1], 0.03) == 0
     return {"states": len(st), "span": t[-1] - t[0], "misses": st[-1].deadline_misses,
             "faults": sum(s.fault for s in st), "load": load, "dev": dev, "lat": lat,
-            "received": received}
+            "calm": calm, "received": received}
+
+
+def _calm_line(lat: np.ndarray, calm: np.ndarray, over: float = 2.0) -> str:
+    """The latency of the calm exchanges, and how many of those over ``over`` ms were calm."""
+    slow = lat > over
+    if not calm.any():
+        return f"  calm exchanges (no CPU stolen within 30 ms): none of {len(lat)}"
+    return (f"  calm exchanges (no CPU stolen within 30 ms): {calm.mean():.0%}; their latency "
+            f"p50 {np.median(lat[calm]):.2f} ms, p99 {np.percentile(lat[calm], 99):.2f} ms; "
+            f"of the {slow.sum()} over {over:g} ms, {(slow & calm).sum()} calm")
 
 
 def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
-             spin_ms: float = 0.0, warms: tuple[float, ...] = (0.0,), reps: int = 1) -> None:
-    """One realtime run per warm-wait setting, ``reps`` times in turn (so that the host's
-    minutes weigh on each alike); with several settings, their pooled figures at the end."""
-    pooled: dict[float, list[dict]] = {w: [] for w in warms}
+             spin_ms: float = 0.0, warms: tuple[float, ...] = (0.0,), reps: int = 1,
+             prewarms: tuple[float, ...] = (0.0,)) -> None:
+    """One realtime run per setting (each warm wait with each prewarm), ``reps`` times in turn
+    (so that the host's minutes weigh on each alike); with several settings, their pooled
+    figures at the end."""
+    settings = [(w, p) for w in warms for p in prewarms]
+    pooled: dict[tuple[float, float], list[dict]] = {wp: [] for wp in settings}
     for _ in range(reps):
-        for w in warms:
-            r = _realtime_run(seconds, hogs, qos, sched, spin_ms, warm_ms=w)
-            pooled[w].append(r)
+        for w, p in settings:
+            r = _realtime_run(seconds, hogs, qos, sched, spin_ms, warm_ms=w, prewarm_ms=p)
+            pooled[w, p].append(r)
             dev, lat, load = r["dev"], r["lat"], r["load"]
             print(f"{r['states']} states over {r['span']:.1f} s; deadline misses {r['misses']}; "
                   f"faults {r['faults']}; {hogs} CPU hogs; control QoS {'on' if qos else 'off'}, "
-                  f"{sched}, spin {spin_ms:g} ms, warm wait {w:g} ms; "
+                  f"{sched}, spin {spin_ms:g} ms, warm wait {w:g} ms, prewarm {p:g} ms; "
                   f"load average at the end {load[0]:.1f} {load[1]:.1f}")
             print(f"  period: |period - 100 ms| p50 {np.median(dev):.3f} "
                   f"p99 {np.percentile(dev, 99):.3f} max {dev.max():.3f} ms")
             print(f"  state -> action latency: p50 {np.median(lat):.2f} ms, p99 "
-                  f"{np.percentile(lat, 99):.2f} ms, max {lat.max():.2f} ms", flush=True)
-    if len(warms) > 1 or reps > 1:
-        print("| warm wait | runs | states | misses | latency p50 | p99 | max | jitter p99 |")
-        print("|---|---|---|---|---|---|---|---|")
-        for w, rs in pooled.items():
+                  f"{np.percentile(lat, 99):.2f} ms, max {lat.max():.2f} ms")
+            print(_calm_line(lat, r["calm"]), flush=True)
+    if len(settings) > 1 or reps > 1:
+        print("| warm wait | prewarm | runs | states | misses | latency p50 | p99 | max | "
+              "jitter p99 | calm | calm p50 | calm p99 |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for (w, p), rs in pooled.items():
             lat = np.concatenate([r["lat"] for r in rs])
             dev = np.concatenate([r["dev"] for r in rs])
-            print(f"| {w:g} ms | {len(rs)} | {sum(r['states'] for r in rs)} | "
+            calm = np.concatenate([r["calm"] for r in rs])
+            print(f"| {w:g} ms | {p:g} ms | {len(rs)} | {sum(r['states'] for r in rs)} | "
                   f"{sum(r['misses'] for r in rs)} | {np.median(lat):.2f} ms | "
                   f"{np.percentile(lat, 99):.2f} ms | {lat.max():.2f} ms | "
-                  f"{np.percentile(dev, 99):.3f} ms |")
+                  f"{np.percentile(dev, 99):.3f} ms | {calm.mean():.0%} | "
+                  + (f"{np.median(lat[calm]):.2f} ms | {np.percentile(lat[calm], 99):.2f} ms |"
+                     if calm.any() else "— | — |"))
 
 
 class _Watcher:
@@ -302,6 +327,9 @@ def main() -> None:
     ap.add_argument("--spin", type=float, default=0.0, metavar="MS",
                     help="realtime: the plant spins the last MS before a deadline "
                     "(config deadline_spin_ms)")
+    ap.add_argument("--prewarm", type=float, nargs="+", default=[0.0], metavar="MS",
+                    help="realtime: the plant and explorer warm their code up MS before each "
+                    "state (config prewarm_ms); several values: a run of each in turn")
     ap.add_argument("--warm", type=float, nargs="+", default=[0.0], metavar="MS",
                     help="realtime: the plant and explorer poll for their answer for up to MS "
                     "(config warm_wait_ms); several values: a run of each in turn, --reps times")
@@ -315,7 +343,8 @@ def main() -> None:
     elif a.mode == "live":
         live(a.seconds, a.reps or 2, a.hogs, a.sched, not a.unwatched)
     else:
-        realtime(a.seconds, a.hogs, not a.no_qos, a.sched, a.spin, tuple(a.warm), a.reps or 1)
+        realtime(a.seconds, a.hogs, not a.no_qos, a.sched, a.spin, tuple(a.warm), a.reps or 1,
+                 tuple(a.prewarm))
 
 
 if __name__ == "__main__":

@@ -575,6 +575,15 @@ class RunConfig(_Strict):
         "between looks; meant for the wake-up of a halted vCPU (docs/benchmarks.md, issue 12); "
         "costs up to that CPU a period in each"
     )
+    prewarm_ms: float = Field(
+        0.0, ge=0, description="realtime, opt-in: this long before a state is due, the plant "
+        "and the explorer run their Python of one exchange on a dummy message (nothing sent, "
+        "no random number drawn from the run's streams), so that the real one finds its code "
+        "in the CPU's caches: after 0.1 s asleep that code runs 10-20 times slower than warm; "
+        "the explorer adopts the weights that came meanwhile there too. docs/benchmarks.md: "
+        "beside two burners under FIFO, 2 ms took latency p50 / p99 from 1.63 / 2.35 to "
+        "1.29 / 2.06 ms; about 0.3 ms of CPU a period in each"
+    )
     fault_misses: int = Field(
         3, ge=1, description="realtime: this many missed actions in a row are a control fault"
     )
@@ -626,10 +635,13 @@ class RunConfig(_Strict):
     @model_validator(mode="after")
     def _fits(self) -> RunConfig:
         """The labelled family (6.4) needs a plant that reports labels and phi = N(theta,
-        sigma^2 I), and the explorer's warm wait (twice ``warm_wait_ms``) must leave it asleep
-        for part of the period: checked here, before any process starts."""
+        sigma^2 I), and the explorer's warm wait (twice ``warm_wait_ms``) and prewarm must leave
+        it asleep for part of the period: checked here, before any process starts."""
         if 2 * self.warm_wait_ms >= 1000 * self.plant.dt:
             raise ValueError(f"warm_wait_ms {self.warm_wait_ms:g}: must be less than half the "
+                             f"control period ({1000 * self.plant.dt:g} ms)")
+        if 2 * self.prewarm_ms >= 1000 * self.plant.dt:
+            raise ValueError(f"prewarm_ms {self.prewarm_ms:g}: must be less than half the "
                              f"control period ({1000 * self.plant.dt:g} ms)")
         if self.algorithm.labelled:
             from irl.core.plants import plant_class

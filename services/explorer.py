@@ -27,7 +27,7 @@ from irl.core.plants import build_plant
 from irl.core.policy import Decision, make_policy
 from irl.core.seeding import explorer_seed
 from irl.core.transitions import TransitionBuilder
-from irl.messages import PlantState, PolicyWeights
+from irl.messages import Action, PlantState, PolicyWeights, key, topic_of
 from irl.services.bus import Bus, Inbox, Liveness
 from irl.services.process import (
     RESTARTS_ENV,
@@ -92,6 +92,10 @@ class Explorer:
         self.prev: tuple[PlantState, Decision, int] | None = None  # the last state answered
         self.due: float | None = None  # realtime: when the next state should come (monotonic)
         self.warm = cfg.warm_wait_ms / 1000.0 if cfg.clock == "realtime" else 0.0
+        self.prewarm = cfg.prewarm_ms / 1000.0 if cfg.clock == "realtime" else 0.0
+        self.warmed_for: float | None = None  # the due time warm_up last ran for
+        self.last: PlantState | None = None  # the last state that came (warm_up's dummy)
+        self.warm_rng = np.random.default_rng(0)  # warm_up's draws: not the run's stream
 
     def run(self, stop: StopFlag) -> None:
         self.take_weights(stop, wait=True)  # the learner's initial (after our restart: newest)
@@ -102,7 +106,7 @@ class Explorer:
                 self.log.warning("still answering 2 s after the stop: %d states queued",
                                  self.states.q.qsize())
             self.watch_learner(stop)
-            s = self.next_state()
+            s = self.next_state(stop)
             if s is None:
                 continue
             if len(s.x) != self.plant.state_dim or (s.trial_step > 0 and s.reward is None):
@@ -112,26 +116,50 @@ class Explorer:
         self.log.info("stopped; rejected inputs: %s",
                       dict(self.states.rejected + self.weights.rejected) or "none")
 
-    def next_state(self) -> PlantState | None:
-        """The next state, or None after 0.2 s without one. Realtime with ``warm_wait_ms``:
-        asleep until that long before the state is due (a period after the last one came),
-        then polling for it (``Inbox.wait_warm``), so that its arrival finds us awake."""
-        warm = self.warm
-        if warm and self.due is not None:
-            early = self.due - warm - time.monotonic()
+    def next_state(self, stop: StopFlag) -> PlantState | None:
+        """The next state, or None after 0.2 s without one. Realtime with ``warm_wait_ms``
+        or ``prewarm_ms``: asleep until that long before the state is due (a period after the
+        last one came), then, once per state, ``warm_up`` and polling for it
+        (``Inbox.wait_warm``), so that its arrival finds us awake and our code warm. The
+        prewarm also adopts the weights that came meanwhile (about a version a step with the
+        learner busy): their validation is then off the state -> action path, and the answer
+        holds the same newest weights it would have taken itself."""
+        lead = max(self.warm, self.prewarm)
+        if lead and self.due is not None and self.warmed_for != self.due:
+            early = self.due - lead - time.monotonic()
             if early > 0:
                 s = self.states.get(PlantState, self.cfg.run_id, timeout=min(early, 0.2))
                 if s is not None or early > 0.2:
                     return self._arrived(s)
-            self.states.wait_warm(2 * warm)
+            self.warmed_for = self.due
+            if self.prewarm:
+                self.take_weights(stop, wait=False)
+                self.warm_up()
+            if self.warm:
+                self.states.wait_warm(2 * self.warm)
         return self._arrived(self.states.get(PlantState, self.cfg.run_id, timeout=0.2))
 
     def _arrived(self, s: PlantState | None) -> PlantState | None:
-        """``s``; with the warm wait, when the one after it is due: a period after it came
-        (the plant's period as configured here: an external plant keeps to it)."""
-        if s is not None and self.warm:
+        """``s``; with the warm wait or the prewarm, when the one after it is due: a period
+        after it came (the plant's period as configured here: an external plant keeps to it)."""
+        if s is not None and (self.warm or self.prewarm):
             self.due = time.monotonic() + self.plant.dt
+            self.last = s
         return s
+
+    def warm_up(self) -> None:
+        """``prewarm_ms``: the Python of one answer (the state's validation, the policy's
+        draw, the action's model and JSON) on the last state, nothing sent, the draw from a
+        stream of its own, so that the run's actions are those it would draw without."""
+        s = self.last
+        if s is None:
+            return
+        self.states.decode(s.model_dump_json().encode(), PlantState, self.cfg.run_id)
+        topic_of(key(self.cfg.run_id, "plant/state"))
+        dec = self.policy.act(np.asarray(s.x), self.warm_rng)
+        Action(run_id=self.cfg.run_id, seq=0, plant_time=s.plant_time, wall_time=time.time(),
+               step=s.step, u=dec.u.tolist(), theta=dec.theta.tolist(), logphi=dec.logphi,
+               weights_version=max(self.version, 0)).model_dump_json()
 
     # -- the two clocks ---------------------------------------------------------------------
     def lockstep(self, s: PlantState, stop: StopFlag) -> None:

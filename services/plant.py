@@ -25,6 +25,7 @@ of the same grid (step ids skip the parked periods).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -32,7 +33,7 @@ from irl.core.config import RunConfig
 from irl.core.plants import build_plant
 from irl.core.plants.base import label_of
 from irl.core.seeding import derive_seeds
-from irl.messages import Action
+from irl.messages import Action, PlantState, key, topic_of
 from irl.services.bus import Bus, Inbox, Liveness
 from irl.services.process import (
     STEPPING,
@@ -93,8 +94,10 @@ class RealtimeClock:
 
     realtime = True
 
-    def __init__(self, dt: float, guard: float, spin: float = 0.0) -> None:
+    def __init__(self, dt: float, guard: float, spin: float = 0.0, prewarm: float = 0.0,
+                 warm_up: Callable[[], None] | None = None) -> None:
         self.dt, self.guard, self.spin = dt, guard, min(spin, guard)
+        self.prewarm, self.warm_up = prewarm, warm_up
         self.t0 = time.monotonic() + 0.05
 
     def deadline(self, step: int) -> float:
@@ -106,12 +109,20 @@ class RealtimeClock:
     def wait_for(self, step: int) -> None:
         """Sleep to ``spin`` before the deadline, then spin to it: a sleeping process wakes up
         late (a halted vCPU: up to ~1.5 ms here). The spin holds the GIL, so it stays within
-        the guard: by then the action of the period is in, or missed."""
+        the guard: by then the action of the period is in, or missed. With ``prewarm``, that
+        long before the deadline it first runs ``warm_up`` (``prewarm_ms``)."""
         deadline = self.deadline(step)
-        while (left := deadline - self.spin - time.monotonic()) > 0:
-            time.sleep(min(left, 0.05))
+        if self.prewarm and self.warm_up is not None:
+            self._sleep_to(deadline - self.prewarm)
+            self.warm_up()
+        self._sleep_to(deadline - self.spin)
         while time.monotonic() < deadline:
             pass
+
+    @staticmethod
+    def _sleep_to(t: float) -> None:
+        while (left := t - time.monotonic()) > 0:
+            time.sleep(min(left, 0.05))
 
     def regrid(self, step: int) -> int:
         """After parking: back on the grid, at the first deadline still ahead."""
@@ -134,13 +145,18 @@ class PlantLoop:
         self.in_a_row = 0  # consecutive missed actions
         self.sent_at = 0.0  # monotonic time the current state went out
         self.x, _ = self.plant.reset(seed=derive_seeds(cfg.seed)["plant"])
+        self._warm_action = Action(  # what warm_up validates: an answer of the plant's shape
+            run_id=cfg.run_id, seq=0, plant_time=0.0, wall_time=0.0, step=0,
+            u=self.plant.safe_action().tolist(), theta=[0.0], logphi=0.0,
+            weights_version=0).model_dump_json().encode()
 
     def run(self, stop: StopFlag) -> None:
         t_wait = time.monotonic() + 5.0  # the token the start-up query saw, on the subscriber too
         while not self.live.is_alive("explorer") and time.monotonic() < t_wait and not stop():
             time.sleep(POLL_S)
         self.clock = (RealtimeClock(self.plant.dt, self.cfg.action_guard_ms / 1000.0,
-                                    self.cfg.deadline_spin_ms / 1000.0)
+                                    self.cfg.deadline_spin_ms / 1000.0,
+                                    self.cfg.prewarm_ms / 1000.0, self.warm_up)
                       if self.cfg.clock == "realtime" else LockstepClock())
         self.log.info("%s (%s clock)", STEPPING, self.cfg.clock)
         self.bus.publish("plant/trial", 0.0, kind="start", trial=self.trial)
@@ -245,6 +261,15 @@ class PlantLoop:
         self.clock.wait_for(self.step)
         self.publish_state(trial_step=0)
         return True
+
+    def warm_up(self) -> None:
+        """``prewarm_ms``: the Python of the coming exchange (the state's model and JSON, an
+        action's topic check and validation) on dummies, nothing sent."""
+        PlantState(run_id=self.cfg.run_id, seq=0, plant_time=0.0, wall_time=time.time(),
+                   step=self.step, trial=self.trial, trial_step=max(self.trial_step, 0),
+                   x=self.x.tolist(), deadline_misses=self.misses).model_dump_json()
+        topic_of(key(self.cfg.run_id, "explorer/action"))
+        self.actions.decode(self._warm_action, Action, self.cfg.run_id)
 
     def publish_state(self, **fields) -> None:
         self.sent_at = time.monotonic()

@@ -154,3 +154,13 @@ def test_a_warm_wait_must_leave_the_explorer_asleep_for_part_of_the_period():
     with pytest.raises(ConfigError, match="less than half the control period") as e:
         build_config("cartpole-irawc", {"warm_wait_ms": 50.0})
     assert "\n" not in str(e.value) and "got {" not in str(e.value)
+
+
+def test_a_prewarm_must_leave_the_control_processes_asleep_for_part_of_the_period():
+    from irl.core.config import ConfigError
+    from irl.tools.profiles import build_config
+
+    assert build_config("cartpole-irawc", {"prewarm_ms": 2.0}).prewarm_ms == 2.0
+    with pytest.raises(ConfigError, match="prewarm_ms 50: must be less than half") as e:
+        build_config("cartpole-irawc", {"prewarm_ms": 50.0})
+    assert "\n" not in str(e.value)

@@ -239,3 +239,97 @@ def test_a_warm_wait_hands_over_at_once_without_holding_the_gil():
     finally:
         sys.setswitchinterval(before)
     assert waited < 0.25, f"the producer waited {waited:.3f} s for the GIL"
+
+
+def test_the_plants_clock_warms_up_before_the_deadline_and_still_meets_it():
+    """``prewarm_ms``: the warm-up runs at least ``prewarm`` before the deadline (never
+    earlier), and the clock still returns at the deadline, not before."""
+    import time
+
+    from irl.services.plant import RealtimeClock
+
+    calls: list[float] = []
+    clock = RealtimeClock(0.05, 0.002, prewarm=0.01, warm_up=lambda: calls.append(time.monotonic()))
+    clock.wait_for(1)
+    back = time.monotonic()
+    deadline = clock.deadline(1)
+    assert len(calls) == 1
+    assert deadline - 0.01 <= calls[0] <= back and back >= deadline
+    RealtimeClock(0.05, 0.002, prewarm=0.0, warm_up=lambda: calls.append(0.0)).wait_for(1)
+    assert len(calls) == 1  # no prewarm: no warm-up
+
+
+def _explorer(tmp_path, **overrides):
+    import logging
+
+    from irl.services.bus import Inbox, Liveness
+    from irl.services.explorer import Explorer
+
+    class NoBus:  # an explorer that must not publish
+        def publish(self, *a, **k):
+            raise AssertionError(f"published {a}")
+
+    cfg = launch_config(tmp_path, "warm", **{"clock": "realtime", **overrides})
+    return Explorer(cfg, NoBus(), Inbox(), Inbox(), Liveness(), logging.getLogger("t"))
+
+
+def test_the_explorers_warm_up_sends_nothing_and_leaves_the_runs_random_stream_alone(tmp_path):
+    from irl.messages import PlantState
+
+    ex = _explorer(tmp_path, prewarm_ms=2.0)
+    ex.warm_up()  # no state yet: nothing to warm up on
+    ex.last = PlantState(run_id="warm", seq=3, plant_time=0.3, wall_time=0.0, step=3, trial=0,
+                         trial_step=3, x=[0.1, 0.2, 0.3, 0.4], reward=0.5, deadline_misses=0)
+    before = ex.rng.bit_generator.state
+    warm_before = ex.warm_rng.bit_generator.state
+    ex.warm_up()
+    assert ex.rng.bit_generator.state == before  # the run's actions are those drawn without
+    assert ex.warm_rng.bit_generator.state != warm_before  # it did draw, from its own stream
+    assert not ex.states.rejected
+
+
+def test_the_explorer_warms_up_once_per_state_due(tmp_path, monkeypatch):
+    import time
+
+    ex = _explorer(tmp_path, prewarm_ms=2.0)
+    runs: list[float] = []
+    monkeypatch.setattr(ex, "warm_up", lambda: runs.append(time.monotonic()))
+    stop = lambda: False  # noqa: E731 (a StopFlag would take this process's signals)
+    ex.due = time.monotonic() + 0.01
+    assert ex.next_state(stop) is None  # no state comes: asleep to 2 ms before, warm, wait
+    assert len(runs) == 1 and runs[0] >= ex.due - 0.002
+    assert ex.next_state(stop) is None  # the same state still due: no second warm-up
+    assert len(runs) == 1
+
+
+def test_the_prewarm_adopts_the_weights_that_came_before_the_state(tmp_path):
+    """Their validation off the state -> action path: adopted at the prewarm, so the answer
+    acts with them as it would have had it taken them itself."""
+    import time
+
+    from irl.messages import TOPICS, PolicyWeights
+
+    ex = _explorer(tmp_path, prewarm_ms=2.0)
+    w = ex.policy.actor.get_flat()
+    msg = PolicyWeights(run_id="warm", seq=0, plant_time=0.0, wall_time=0.0, version=4,
+                        algorithm="irawc", n_params=len(w), weights=(w + 0.5).tolist())
+    ex.weights.q.put(("irl/warm/learner/weights", msg.model_dump_json().encode(),
+                      TOPICS["learner/weights"].encoding))
+    ex.due = time.monotonic() + 0.005
+    assert ex.next_state(lambda: False) is None
+    assert ex.version == 4 and np.allclose(ex.policy.actor.get_flat(), w + 0.5)
+
+
+@pytest.mark.realtime
+def test_a_prewarmed_realtime_run_keeps_its_period(tmp_path):
+    """``prewarm_ms`` through the four processes: every action in time, nothing rejected."""
+    cfg = launch_config(tmp_path, "rt-warm", **{
+        "clock": "realtime", "prewarm_ms": 2.0, "stop.duration_s": 4.0, "stop.trials": CLEAR,
+        "stop.average": CLEAR})
+    res = launch(cfg, quiet=True)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    states = [m for _t, m in iter_messages(res.recording, {"plant/state"})]
+    assert len(states) >= 35
+    assert sum(s.action_missed for s in states) <= 1
+    lat = [s.action_latency for s in states if s.action_latency is not None]
+    assert len(lat) >= len(states) - 2 - sum(s.trial_step == 0 for s in states)
