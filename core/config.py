@@ -579,7 +579,7 @@ class RunConfig(_Strict):
         0.0, ge=0, description="realtime, opt-in: this long before a state is due, the plant "
         "and the explorer run their Python of one exchange on a dummy message (nothing sent, "
         "no random number drawn from the run's streams), so that the real one finds its code "
-        "in the CPU's caches: after 0.1 s asleep that code runs 10-20 times slower than warm; "
+        "in the CPU's caches: after 0.1 s asleep that code runs 9 times slower than warm; "
         "the explorer adopts the weights that came meanwhile there too. docs/benchmarks.md: "
         "beside two burners under FIFO, 2 ms took latency p50 / p99 from 1.63 / 2.35 to "
         "1.29 / 2.06 ms; about 0.3 ms of CPU a period in each"
