@@ -14,8 +14,8 @@ Layout, ``<recordings_dir>/<run_id>.learner/``:
   ``.npy`` members, and a JSON header (member ``__header__``, a string) with the format version,
   the algorithm's name, the run's full config, the numpy/torch/irl versions, the store lines the
   checkpoint covers, the version base of a resumed run, the learner's publisher sequence
-  numbers, the state's JSON values and a SHA-256 of all of it. Written to a temporary file and
-  renamed, so it is always whole.
+  numbers, the state's JSON values and a SHA-256 of all of it (services/archive.py). Written
+  to a temporary file and renamed, so it is always whole.
 
 Loading (``load_checkpoint``) builds a fresh algorithm from the run's config and pours the state
 into it. Nothing is unpickled (``allow_pickle=False``; a record type in the state comes from a
@@ -31,13 +31,8 @@ removes it (``reset``) when it starts a fresh run.
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
 import shutil
-import zipfile
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -46,6 +41,7 @@ from pydantic import ValidationError
 
 from irl.core.config import RunConfig
 from irl.messages import TransitionMsg
+from irl.services.archive import ArchiveError, read_archive, write_archive
 from irl.services.transition_log import TransitionLog, read_log, write_log
 
 if TYPE_CHECKING:
@@ -60,7 +56,6 @@ TRANSITIONS = "transitions.bin"
 LEGACY_TRANSITIONS = "transitions.jsonl"  # irl before the binary log
 CHECKPOINT = "checkpoint.npz"
 FORMAT, FORMAT_VERSION = "irl-checkpoint", 1
-HEADER = "__header__"  # the npz member holding the JSON header
 
 
 @dataclass
@@ -133,74 +128,23 @@ def _read_legacy(path: Path) -> list[TransitionMsg]:
 
 def write_checkpoint(path: Path, algo: Algorithm, *, lines: int, version_base: int,
                      seqs: dict[str, int], fsync: bool = False) -> None:
-    """``algo.state_dict()`` and the header into ``path`` (a temporary file, then renamed;
-    with ``fsync`` the file is on the disk before it replaces the last, and the rename after:
-    a power cut leaves the old checkpoint or the new one, never a torn one)."""
-    import torch
-
-    state = algo.state_dict()
-    arrays = {k: v for k, v in state.items() if isinstance(v, np.ndarray)}
-    header = {
-        "format": FORMAT, "version": FORMAT_VERSION, "algorithm": algo.name,
-        "config": algo.cfg.model_dump(mode="json"),
-        "packages": {"numpy": np.__version__, "torch": torch.__version__, "irl": _irl_version()},
+    """``algo.state_dict()`` and the header into ``path`` (services/archive.py: a temporary
+    file, then renamed; with ``fsync`` the file is on the disk before it replaces the last,
+    and the rename after: a power cut leaves the old checkpoint or the new one, never a torn
+    one)."""
+    write_archive(path, FORMAT, FORMAT_VERSION, {
+        "algorithm": algo.name, "config": algo.cfg.model_dump(mode="json"),
         "lines": int(lines), "version_base": int(version_base),
-        "seqs": {str(k): int(v) for k, v in seqs.items()},
-        "state": {k: v for k, v in state.items() if k not in arrays},
-    }
-    header["sha256"] = _digest(header, arrays)
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as z:  # what np.savez writes
-        for k, v in {HEADER: np.array(json.dumps(header)), **arrays}.items():
-            with z.open(k + ".npy", "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, v, allow_pickle=False)
-    if fsync:
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
-    if fsync:
-        fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        "seqs": {str(k): int(v) for k, v in seqs.items()}}, algo.state_dict(), fsync=fsync)
 
 
 def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """The header and arrays of an intact checkpoint of this format; else CheckpointError."""
-
-    def bad(reason: str) -> CheckpointError:
-        return CheckpointError(f"checkpoint {path}: {reason}")
-
     try:
-        with open(path, "rb") as f:
-            magic = f.read(4)
-    except OSError as e:
-        raise bad(f"unreadable ({_line(e)})") from None
-    if magic != b"PK\x03\x04":
-        raise bad("not an npz archive (not read: a checkpoint is never unpickled)")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-        if HEADER not in arrays:
-            raise bad("no header")
-        header = json.loads(str(arrays.pop(HEADER)))
-    except CheckpointError:
-        raise
-    except Exception as e:  # a cut or altered archive, an object array, a header not JSON
-        raise bad(f"unreadable ({type(e).__name__}: {_line(e)})") from None
-    if not isinstance(header, dict) or header.get("format") != FORMAT:
-        raise bad("not an irl checkpoint")
-    if header.get("version") != FORMAT_VERSION:
-        raise bad(f"format version {header.get('version')!r}; this irl reads {FORMAT_VERSION}")
-    if header.get("sha256") != _digest(header, arrays):
-        raise bad("SHA-256 mismatch: damaged or altered")
-    kinds = {"algorithm": str, "lines": int, "version_base": int, "seqs": dict, "state": dict}
-    if any(not isinstance(header.get(k), t) for k, t in kinds.items()) or \
-            not all(isinstance(a, np.ndarray) for a in arrays.values()) or \
-            set(header["state"]) & set(arrays):
-        raise bad("malformed header")
-    return header, arrays
+        return read_archive(path, FORMAT, FORMAT_VERSION, {
+            "algorithm": str, "lines": int, "version_base": int, "seqs": dict})
+    except ArchiveError as e:
+        raise CheckpointError(str(e)) from None
 
 
 def restore_checkpoint(path: Path, header: dict[str, Any], arrays: dict[str, np.ndarray],
@@ -230,24 +174,6 @@ def load_checkpoint(directory: Path, cfg: RunConfig) -> Checkpoint | None:
     if not p.exists():
         return None
     return restore_checkpoint(p, *read_checkpoint(p), cfg)
-
-
-def _digest(header: dict[str, Any], arrays: dict[str, np.ndarray]) -> str:
-    """SHA-256 of the header (but its hash) and of every array's name, dtype, shape and bytes."""
-    h = hashlib.sha256(json.dumps({k: v for k, v in header.items() if k != "sha256"},
-                                  sort_keys=True).encode())
-    for k in sorted(arrays):
-        a = np.ascontiguousarray(arrays[k])
-        h.update(json.dumps([k, a.dtype.str, list(a.shape)]).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
-
-
-def _irl_version() -> str:
-    try:
-        return metadata.version("intensive-rl")
-    except metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def _line(e: BaseException) -> str:

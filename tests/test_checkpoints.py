@@ -19,10 +19,10 @@ from irl.core.algorithms import ALGORITHMS, Algorithm, make_algorithm
 from irl.core.plants import build_plant
 from irl.core.runner import run_lockstep
 from irl.core.seeding import derive_seeds
+from irl.services.archive import HEADER
 from irl.services.restore import resume_algorithm
 from irl.services.store import (
     CHECKPOINT,
-    HEADER,
     CheckpointError,
     LearnerStore,
     load_checkpoint,

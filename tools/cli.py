@@ -120,6 +120,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--profiles", nargs="+", help="several profiles (instead of --profile)")
     p.add_argument("--jobs", type=int, default=1, help="runs at a time (one core each)")
     p.add_argument("--out", default="runs", help="directory for per-seed JSON curves and PNG")
+    p.add_argument("--checkpoint-s", type=float, default=60.0, metavar="S",
+                   help="save the run's whole state every S s of wall time (0: every trial); a "
+                   "run started again with the same config goes on from it")
 
     p = sub.add_parser("sweep", help="profiles x seeds x overrides, each run a Ray task")
     p.add_argument("spec", help="a sweep TOML (docs/results/sweeps/*.toml)")
@@ -250,7 +253,7 @@ def _train(a: argparse.Namespace) -> None:
     o = _run_overrides(a)
     cfgs = [build_config(prof, {**o, "seed": seed if seed is not None else a.seed})
             for prof in a.profiles or [a.profile] for seed in a.seeds or [None]]
-    train_many(cfgs, a.out, a.jobs)
+    train_many(cfgs, a.out, a.jobs, checkpoint_s=a.checkpoint_s)
 
 
 def _sweep(a: argparse.Namespace) -> None:

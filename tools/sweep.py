@@ -19,7 +19,9 @@ A run's id is its profile's, then ``-<tag>``, then ``-<field><value>`` per scann
 value's "." written "p": ``variance0p003``), and its files are
 ``<out>/<run_id>-seed<k>.*`` (``irl.tools.train.run_stem``). A run whose JSON says
 ``finished`` with the same config is skipped, so a second invocation resumes; a run that fails
-is reported (one line) and the others go on; the exit status says whether any failed.
+is reported (one line) and the others go on; the exit status says whether any failed. A run
+cut short (its machine stopped, the sweep killed) goes on from the checkpoint it left beside
+its JSON, at most a minute of it lost (``irl.tools.train.train``).
 
 The engine is Ray: ``ray.init()`` starts a local one on this machine's cores (one run per core);
 ``--address`` joins a running cluster (``ray start --head`` on one host, ``ray start --address``
@@ -43,7 +45,7 @@ from typing import Any
 
 from irl.core.config import ConfigError, RunConfig
 from irl.tools.profiles import build_config
-from irl.tools.train import progress_bar, run_stem
+from irl.tools.train import progress_bar, run_stem, same_config
 
 SPEC_KEYS = {"out", "seeds", "group"}
 GROUP_KEYS = {"profiles", "stop", "set", "scan", "seeds", "tag"}
@@ -66,14 +68,6 @@ class Run:
             return d.get("finished") is True and same_config(d["config"], self.cfg)
         except (OSError, ValueError, KeyError, TypeError):
             return False
-
-
-def same_config(recorded: dict[str, Any], cfg: RunConfig) -> bool:
-    """Whether a run JSON's config is ``cfg``, fields added since taking their defaults."""
-    try:
-        return RunConfig.from_recorded(recorded) == cfg
-    except ValueError:  # not a config (pydantic's ValidationError is one)
-        return False
 
 
 def load_spec(path: str | Path) -> tuple[Path, list[Run]]:
