@@ -189,7 +189,7 @@ class DistributionConfig(_Strict):
 # The algorithms with a compiled internal loop (core/kernels); the others run on torch only.
 NUMBA_ALGORITHMS: frozenset[str] = frozenset({
     "rawc", "rawc_lambda", "adhdp", "olmhdp", "irawc_lambda", "sirawc_lambda", "irawc", "sirawc",
-    "ilrawc", "silrawc",
+    "ilrawc", "silrawc", "ilrawc_lambda", "silrawc_lambda",
 })
 # Sample gradients per evaluation point of the internal loop: 1 is Table 7.2's per-sample loop.
 # Minibatches of 32 were the default while only torch ran the loop (2 600 updates/s per
@@ -340,7 +340,7 @@ class ILRAWCLambdaConfig(IRAWCLambdaConfig):
 
     labelled: ClassVar[bool] = True
     name: Literal["ilrawc_lambda"] = "ilrawc_lambda"
-    backend: Literal["torch", "numba"] = "torch"  # phi^L of 6.4 has no kernel (not inherited)
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_irawc_lambda.py
 
 
 class SILRAWCConfig(SIRAWCConfig):
@@ -356,7 +356,7 @@ class SILRAWCLambdaConfig(SIRAWCLambdaConfig):
 
     labelled: ClassVar[bool] = True
     name: Literal["silrawc_lambda"] = "silrawc_lambda"
-    backend: Literal["torch", "numba"] = "torch"  # phi^L of 6.4 has no kernel (not inherited)
+    backend: Literal["torch", "numba"] = "numba"  # tests/test_kernels_irawc_lambda.py
 
 
 class _ACD(_Bounded):
@@ -452,7 +452,8 @@ class ZenohConfig(_Strict):
     )
     control_qos: bool = Field(
         True, description="states and actions at Zenoh priority REAL_TIME, express (no "
-        "batching); off: DATA priority, batched, as every other topic"
+        "batching), and in lockstep the transitions and weights express too (each step waits "
+        "for all four in turn); off: DATA priority, batched, as every other topic"
     )
 
 

@@ -1,7 +1,8 @@
 """IRAWC(lambda) and SIRAWC(lambda) on the numba backend (core/kernels/irawc_lambda.py) against
 the torch reference (core/algorithms/irawc_lambda.py): the same weights after the same internal
 loop on the same draws, minibatch 1 and 32, cart-pole and MIMO (2-d actions), a wrapped ring;
-a short lockstep run; a checkpoint continuing bit for bit; the lift's actor refused."""
+a short lockstep run; a checkpoint continuing bit for bit; and the lift's PD-blend actor with
+phi = N(theta, C) and with the labelled family's phi^L (6.4) the same way."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import torch
 from irl.core.algorithms import Algorithm, Transition, make_algorithm
 from irl.core.algorithms.estimators import rho_and_grad_coef
 from irl.core.algorithms.irawc_lambda import IRAWCLambda
+from irl.core.blend_policy import BlendPDPolicy
 from irl.core.config import ConfigError, algorithm_config
 from irl.core.plants import build_plant
 from irl.core.runner import run_lockstep
@@ -140,12 +142,89 @@ def test_a_numba_checkpoint_continues_bit_for_bit():
 
 
 def test_defaults_and_what_the_kernel_does_not_take():
-    assert algorithm_config("irawc_lambda").backend == "numba"
-    assert algorithm_config("sirawc_lambda").backend == "numba"
-    # the labelled family's phi is not N(theta, C): torch
-    assert algorithm_config("ilrawc_lambda").backend == "torch"
-    assert algorithm_config("silrawc_lambda").backend == "torch"
-    # the lift's actor is the PD blend of 7.3.1, not an ArctanMLP: an error, not a fall back
-    cfg = build_config("lift-irawc-lambda", {"algorithm.backend": "numba"})
+    for name in ("irawc_lambda", "sirawc_lambda", "ilrawc_lambda", "silrawc_lambda"):
+        assert algorithm_config(name).backend == "numba", name
+    for member in ("irawc", "sirawc", "ilrawc", "silrawc"):  # the lift's profiles take it
+        assert build_config(f"lift-{member}-lambda").algorithm.backend == "numba", member
+    # phi of another kind than N(theta, C) (or phi^L): an error, not a fall back to torch
+    cfg = build_config("cartpole-irawc-lambda", {
+        "distribution": {"kind": "lognormal", "sigma": 0.5}})
     with pytest.raises(ConfigError, match="backend"):
         make_algorithm(cfg, build_plant(cfg), 0)
+
+
+def _lift_pair(profile: str, n_events: int, **over) -> tuple[IRAWCLambda, IRAWCLambda]:
+    """The lift profile's algorithm on each backend (same seed), the PD blend's 39 gains moved
+    off their initial values, and the same n_events fives in D: trajectories (x of each step
+    the x' of the one before; trials of 40 steps, 3 % terminal, 3 % a step the learner never
+    saw), u ~ N(theta(x), C) at those gains (the labelled family: [L, H] with L the PD law's
+    torques at u and H the state and the state a few ms on, as core/labels.PDLabelDensity
+    samples), ln phi_t off by N(0, 0.7): rho spreads around 1 and is clipped at b for some."""
+    algos = []
+    for backend in ("torch", "numba"):
+        cfg = build_config(profile, {"algorithm.backend": backend,
+                                     **{f"algorithm.{k}": v for k, v in over.items()}})
+        algos.append(make_algorithm(cfg, build_plant(cfg), 3))
+    ref = algos[0]
+    assert isinstance(ref.actor, BlendPDPolicy)
+    rng = np.random.default_rng(11)
+    moved = ref.actor.get_flat() + rng.normal(0.0, 5.0, ref.actor.n_params)
+    for a in algos:
+        a.actor.set_flat(moved)
+    plant, dist, sd = ref.plant, ref.dist, ref.plant.state_dim
+    trial, x = 0, rng.normal(0.0, 1.0, sd)
+    for t in range(n_events):
+        x_next = x + rng.normal(0.0, 0.3, sd)
+        theta = ref.actor(torch.as_tensor(plant.features(x[None])))
+        if ref.labelled:
+            h = np.concatenate([x, x + rng.normal(0.0, 0.05, sd)])
+            u, logp = dist.stored(np.concatenate([dist.density.sample(h, theta.numpy()[0], rng),
+                                                  h]), theta.numpy()[0])
+        else:
+            u = theta.numpy()[0] + dist.L @ rng.standard_normal(theta.shape[1])
+            logp = float(dist.log_prob(torch.as_tensor(u[None]), theta)[0])
+        terminal = bool(rng.random() < 0.03)
+        tr = Transition(x, np.asarray(u), float(rng.normal()), x_next,
+                        logp + rng.normal(0.0, 0.7), terminal, trial)
+        for a in algos:
+            a.observe(tr)
+        x = rng.normal(0.0, 1.0, sd) if rng.random() < 0.03 else x_next
+        if terminal or (t + 1) % 40 == 0:
+            trial, x = trial + 1, rng.normal(0.0, 1.0, sd)
+    return algos[0], algos[1]
+
+
+@pytest.mark.parametrize("minibatch", [1, 8])
+@pytest.mark.parametrize(("profile", "overrides"), [
+    ("lift-irawc-lambda", {}),
+    ("lift-sirawc-lambda", {"n2": 150}),  # the ring wraps
+    ("lift-ilrawc-lambda", {}),  # phi^L of 6.4
+    ("lift-silrawc-lambda", {"n2": 150}),
+])
+def test_the_lift_kernel_learns_as_the_torch_internal_loop(profile, overrides, minibatch):
+    t, nb = _lift_pair(profile, 400, minibatch=minibatch, **overrides)
+    if "n2" in overrides:
+        assert nb.db._oldest > 0 and len(nb.db) == overrides["n2"]  # wrapped
+    # the draws follow chains: some go deeper than level 0 (both algorithms draw these, so
+    # that their Generators and reshufflers stay in step)
+    for a in (t, nb):
+        s = a._gathered(a.shuffle.take(300, len(a.db)))
+    assert s.chains.depth.max() >= 3 and (s.chains.depth == 0).sum() > 30
+    w0 = {net: getattr(t, net).get_flat() for net in ("actor", "critic")}
+    for n in (100, 33, 64, 1):  # 33 = 4 x 8 + 1: a last minibatch of one, as 1 is
+        assert t.update(n) == nb.update(n) == n
+    _assert_same_learning(t, nb, w0)
+    assert t.rng.bit_generator.state == nb.rng.bit_generator.state
+
+
+def test_a_lift_lockstep_run_is_the_same_on_both_backends():
+    """ILRAWC(lambda) on the lift through the runner: the same trials and transitions."""
+    t, nb = (run_lockstep(build_config("lift-ilrawc-lambda", {"seed": 2,
+                                                             "algorithm.backend": b}),
+                          keep_transitions=True, max_steps=120) for b in ("torch", "numba"))
+    assert [r.steps for r in nb.trials] == [r.steps for r in t.trials]
+    for a, b in zip(t.transitions, nb.transitions, strict=True):
+        assert (b.terminal, b.trial) == (a.terminal, a.trial)
+        for f in ("x", "u", "x_next"):
+            np.testing.assert_allclose(getattr(b, f), getattr(a, f), rtol=1e-8, atol=1e-10)
+    assert nb.algorithm.total_updates == t.algorithm.total_updates > 1000

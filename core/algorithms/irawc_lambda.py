@@ -80,9 +80,12 @@ from irl.core.algorithms.base import Transition
 from irl.core.algorithms.estimators import one_step_td, rho_and_grad_coef
 from irl.core.algorithms.irawc import IRAWC, Samples
 from irl.core.approximators import DTYPE, ArctanMLP
-from irl.core.config import ConfigError
-from irl.core.distributions import NormalDistribution
-from irl.core.kernels.irawc_lambda import chain_depth, irawc_lambda_internal_loop
+from irl.core.kernels.irawc import lift_phi
+from irl.core.kernels.irawc_lambda import (
+    chain_depth,
+    irawc_lambda_internal_loop,
+    lift_lambda_internal_loop,
+)
 
 
 def lambda_sequence(rho: np.ndarray, gamma: float, lam_max: float, ups_max: float) -> np.ndarray:
@@ -353,29 +356,31 @@ class IRAWCLambda(IRAWC):
         """Step 4(a) of 7.1.3: d_i = q-hat*_{t_i} - V(x_{t_i})."""
         return self._chain(V, rho, mb.chains)[0]
 
-    def _check_numba(self) -> None:
-        """The compiled chain (core/kernels/irawc_lambda.py) takes an ArctanMLP actor with
-        phi = N(theta, C) only, not the lift's PD blend or phi^L: anything else is an error."""
-        if not (isinstance(self.actor, ArctanMLP) and isinstance(self.dist, NormalDistribution)):
-            raise ConfigError(
-                f"config field algorithm.backend: {self.name!r} has no numba kernel for a "
-                f"{type(self.actor).__name__} actor with {type(self.dist).__name__} (it takes "
-                "an ArctanMLP with N(theta, C)); use backend = 'torch'")
-
     def _update_numba(self, mb: SlotChains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Steps 4(a)-(c) of every minibatch in one compiled call (core/kernels/irawc_lambda.py)
         on the draws of ``_draws``, reading D by slot; the weights are updated in place
-        (``.numpy()`` shares the tensors' memory). The last minibatch's d_i, rho_i, c_i."""
-        a = self.a
+        (``.numpy()`` shares the tensors' memory). The last minibatch's d_i, rho_i, c_i. The
+        actor and phi are those IRAWC's kernels take (``_check_numba``): an ArctanMLP with
+        N(theta, C), or the lift's PD blend with N(theta, C) or phi^L."""
+        a, actor, critic, dist = self.a, self.actor, self.critic, self.dist
         Fx, After = self._rows.refresh(self.db, self.plant)
-        return irawc_lambda_internal_loop(
-            self.actor.params.numpy(), self.critic.params.numpy(),
-            np.array([self.actor.n_in, self.actor.n_hidden, self.actor.n_out,
-                      self.critic.n_hidden, a.minibatch]),
-            np.array([a.beta_critic, self.beta_actor, a.rho_b, a.theta_low, a.theta_high, a.g_c,
-                      self.dist.log_norm, a.gamma, a.lambda_max, a.upsilon_max]),
-            self.dist.C_inv.numpy(), Fx, After, self.successor,
-            mb.idx, mb.depth, mb.xi)
+        steps = [a.beta_critic, self.beta_actor, a.rho_b, a.theta_low, a.theta_high, a.g_c]
+        chain = [a.gamma, a.lambda_max, a.upsilon_max]
+        draws = (self.successor, mb.idx, mb.depth, mb.xi)
+        if isinstance(actor, ArctanMLP):
+            return irawc_lambda_internal_loop(
+                actor.params.numpy(), critic.params.numpy(),
+                np.array([actor.n_in, actor.n_hidden, actor.n_out, critic.n_hidden,
+                          a.minibatch]),
+                np.array([*steps, dist.log_norm, *chain]), dist.C_inv.numpy(), Fx, After,
+                *draws)
+        labelled, C_inv, normal = lift_phi(dist)
+        return lift_lambda_internal_loop(
+            actor.params.numpy(), critic.params.numpy(),
+            np.array([critic.n_in, critic.n_hidden, a.minibatch, labelled]),
+            np.array([*steps, normal[0], actor.divisor, actor.angle_scale, *normal[1:],
+                      *chain]),
+            C_inv, Fx, After, *draws)
 
     def estimate(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One draw of q-hat*_{t_i} (6.14) for each slot in idx at the current weights, and the

@@ -98,6 +98,20 @@ def bound_G(g: float, theta: float, low: float, high: float, c: float) -> float:
     return g
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def minibatch_targets(k: int, Wc: np.ndarray, Wa: np.ndarray, Gc: np.ndarray, Ga: np.ndarray,
+                      beta_c: float, beta_a: float):
+    """Where a minibatch of ``k`` samples puts steps 4(b), (c) of Table 7.2, as (critic's,
+    actor's, their step sizes): a minibatch of one into the weights at once (the gradient is
+    the old weights' either way), a larger one into the sums (zeroed here), which the caller
+    applies after its samples."""
+    if k == 1:
+        return Wc, Wa, beta_c, beta_a
+    Gc[:] = 0.0
+    Ga[:] = 0.0
+    return Gc, Ga, 1.0, 1.0
+
+
 @njit(cache=True, error_model="numpy")
 def irawc_internal_loop(
     pa: np.ndarray, pc: np.ndarray, sizes: np.ndarray, hyper: np.ndarray, C_inv: np.ndarray,
@@ -127,14 +141,7 @@ def irawc_internal_loop(
     k = 0
     for s in range(0, n, B):
         k = min(B, n - s)
-        # Where steps (b), (c) go: a minibatch of one into the weights at once (the gradient is
-        # the old weights' either way), a larger one into the sums, applied after its samples.
-        if k == 1:
-            Tc, Ta, alpha_c, alpha_a = Wc, Wa, beta_c, beta_a
-        else:
-            Tc, Ta, alpha_c, alpha_a = Gc, Ga, 1.0, 1.0
-            Gc[:] = 0.0
-            Ga[:] = 0.0
+        Tc, Ta, alpha_c, alpha_a = minibatch_targets(k, Wc, Wa, Gc, Ga, beta_c, beta_a)
         for j in range(k):
             i = idx[s + j]  # the slot t_i
             forward(Wc, n_in, Hc, 1, Fx, i, Sc)  # V(x_i)
@@ -278,14 +285,7 @@ def lift_internal_loop(
     k = 0
     for s in range(0, n, B):
         k = min(B, n - s)
-        # Where steps (b), (c) go: a minibatch of one into the weights at once (the gradient is
-        # the old weights' either way), a larger one into the sums, applied after its samples.
-        if k == 1:
-            Tc, Ta, alpha_c, alpha_a = Wc, pa, beta_c, beta_a
-        else:
-            Tc, Ta, alpha_c, alpha_a = Gc, Ga, 1.0, 1.0
-            Gc[:] = 0.0
-            Ga[:] = 0.0
+        Tc, Ta, alpha_c, alpha_a = minibatch_targets(k, Wc, pa, Gc, Ga, beta_c, beta_a)
         for j in range(k):
             i = idx[s + j]  # the slot t_i
             forward(Wc, n_in, Hc, 1, Fx, i, Sc)  # V(x_i)
@@ -342,13 +342,18 @@ def run(algo, Fx: np.ndarray, After: np.ndarray,
             actor.params.numpy(), critic.params.numpy(),
             np.array([actor.n_in, actor.n_hidden, actor.n_out, critic.n_hidden, a.minibatch]),
             np.array([*steps, dist.log_norm]), dist.C_inv.numpy(), Fx, After, idx)
-    labels = getattr(dist, "density", None)
-    if labels is not None:  # phi^L: its sigma^2 and jitter; N's C^-1 and normaliser unused
-        C_inv, normal = np.zeros((1, 1)), [0.0, labels.variance, labels.jitter]
-    else:
-        C_inv, normal = dist.C_inv.numpy(), [dist.log_norm, 0.0, 0.0]
+    labelled, C_inv, normal = lift_phi(dist)
     return lift_internal_loop(
         actor.params.numpy(), critic.params.numpy(),
-        np.array([critic.n_in, critic.n_hidden, a.minibatch, int(labels is not None)]),
+        np.array([critic.n_in, critic.n_hidden, a.minibatch, labelled]),
         np.array([*steps, normal[0], actor.divisor, actor.angle_scale, *normal[1:]]),
         C_inv, Fx, After, idx)
+
+
+def lift_phi(dist: object) -> tuple[int, np.ndarray, list[float]]:
+    """The lift kernels' phi: whether it is phi^L (1) or N(theta, C) (0), C^-1 and [ln of N's
+    normaliser, sigma^2, phi^L's jitter], the unused ones 0."""
+    labels = getattr(dist, "density", None)  # core/algorithms/labelled.LabelPhi
+    if labels is not None:
+        return 1, np.zeros((1, 1)), [0.0, labels.variance, labels.jitter]
+    return 0, dist.C_inv.numpy(), [dist.log_norm, 0.0, 0.0]
