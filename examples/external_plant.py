@@ -455,12 +455,14 @@ def main(argv: list[str] | None = None) -> int:
         parser().error("--dt must be > 0, --trial-steps and --fault-misses at least 1")
     logging.basicConfig(level=logging.INFO,
                         format="%(asctime)s    plant %(levelname)s %(message)s")
-    stopped = []  # set by SIGINT / SIGTERM: the loop ends the open trial and leaves
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stopped.append(True))
+    # SIGINT / SIGTERM: the loop ends the open trial and leaves. Blocked here (and so in
+    # Zenoh's threads, started later) and read between waits: a handler that interrupts
+    # queue.SimpleQueue.get(timeout=...) can leave it waiting forever (CPython 3.11).
+    stop_signals = {signal.SIGINT, signal.SIGTERM}
+    signal.pthread_sigmask(signal.SIG_BLOCK, stop_signals)
 
     def stop() -> bool:
-        return bool(stopped)
+        return not stop_signals.isdisjoint(signal.sigpending())
 
     if a.clock == "realtime":
         try:

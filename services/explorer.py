@@ -102,7 +102,8 @@ class Explorer:
         self.bus.declare_alive()  # ready to answer: the plant starts a trial when it sees this
         answer = self.lockstep if self.cfg.clock == "lockstep" else self.realtime
         while not stop() or not self.states.q.empty():  # on stop, the states still queued
-            if stop.overdue(2.0):  # once, in CI, the explorer did not stop in 10 s: say why
+            if stop.overdue(2.0):  # a drain that outlives the stop says why (the hang once
+                # seen in CI was a wait that never returned: StopFlag's docstring)
                 self.log.warning("still answering 2 s after the stop: %d states queued",
                                  self.states.q.qsize())
             self.watch_learner(stop)

@@ -26,24 +26,41 @@ STACKS_SIGNAL = signal.SIGUSR1
 STEPPING = "all peers alive: stepping"
 
 
+# The signals that ask a service to stop (the launcher's SIGTERM, a terminal's Ctrl-C).
+STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+
+
 class StopFlag:
     """Set by SIGINT/SIGTERM, or when the process that started us is gone (so a service never
-    outlives a launcher that was killed outright)."""
+    outlives a launcher that was killed outright).
+
+    The two signals are blocked in the thread that makes the flag (the service's main thread)
+    and in every thread started after it (Zenoh's, torch's inherit the mask), so they stay
+    pending and ``__call__`` reads them with ``sigpending``: a stop signal never interrupts a
+    wait. Interrupted, CPython 3.11's ``queue.SimpleQueue.get(timeout=...)`` (our inboxes)
+    waits forever when the handler returns after the wait's deadline: it takes the negative
+    time left for "no timeout" (reproduced in tests/test_process.py). That was the rare
+    service that did not stop within 10 s of SIGTERM in CI (its main thread still in
+    ``Inbox.get_raw``, the flag set, never read again). A thread started before the flag
+    still takes the signals; for it the handler stays, and it runs in the main thread after
+    its wait returns, never inside it."""
 
     def __init__(self) -> None:
         self.set = False
         self.at: float | None = None  # when it was set (monotonic)
         self._told = False
         self._parent = os.getppid()
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in STOP_SIGNALS:
             signal.signal(sig, self._on_signal)
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
 
     def _on_signal(self, _sig, _frame) -> None:
         self.set = True
         self.at = self.at or time.monotonic()
 
     def __call__(self) -> bool:
-        if not self.set and os.getppid() != self._parent:
+        if not self.set and (not STOP_SIGNALS.isdisjoint(signal.sigpending())
+                             or os.getppid() != self._parent):
             self.set, self.at = True, time.monotonic()
         return self.set
 

@@ -96,6 +96,19 @@ def open_client(path: Path, **tls) -> zenoh.Session:
     return zenoh.open(conf)
 
 
+def put_once_matched(session: zenoh.Session, key: str, payload: bytes,
+                     timeout: float = 10.0) -> None:
+    """One ``put`` of ``key``, once a subscriber to it is known on the session's side: a put
+    issued before the subscription has propagated through the router is dropped by design, and
+    a test that puts right after opening its sessions races that propagation."""
+    pub = session.declare_publisher(key)
+    deadline = time.monotonic() + timeout
+    while not pub.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.02)
+    pub.put(payload)
+    pub.undeclare()
+
+
 class Collect:
     def __init__(self, session: zenoh.Session, expr: str) -> None:
         self.keys: list[str] = []
@@ -262,7 +275,7 @@ def test_mtls_admits_only_certificates_of_our_ca(tls_router, certs, other_ca):
     recorder = open_client(d / "recorder.json5")
     seen = Collect(recorder, "irl/**")
     plant = open_client(d / "plant.json5")
-    plant.put("irl/m/plant/state", b"{}")
+    put_once_matched(plant, "irl/m/plant/state", b"{}")
     assert seen.wait_for("irl/m/plant/state")  # a certified client gets through
     refused = {
         "no certificate": dict(enable_mtls=False, connect_private_key=None,

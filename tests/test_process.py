@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import gc
+import subprocess
+import sys
 
 from irl.services.process import GcPauses
 
@@ -49,6 +51,7 @@ def test_a_stop_flag_says_once_when_a_loop_outlives_the_stop(monkeypatch) -> Non
     from irl.services import process
 
     saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])
     try:
         stop = process.StopFlag()
         now = [100.0]
@@ -60,5 +63,51 @@ def test_a_stop_flag_says_once_when_a_loop_outlives_the_stop(monkeypatch) -> Non
         now[0] = 102.5
         assert stop.overdue(2.0) and not stop.overdue(2.0)  # once
     finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # the flag blocked pytest's signals
         for s, h in saved.items():
             signal.signal(s, h)
+
+
+# A service's wait, as in ``Inbox.get_raw``: a SimpleQueue with a time-out, in a loop that reads
+# the stop flag between waits; SIGTERM comes from another thread in the middle of a wait, and
+# the flag's handler, if it runs, returns after the wait's deadline (as one whose process lost
+# the CPU meanwhile does).
+WAIT_FOR_STOP = """
+import os, queue, signal, threading, time
+from irl.services import process
+
+quick = process.StopFlag._on_signal
+
+
+def late(self, sig, frame):
+    t = time.monotonic()
+    while time.monotonic() - t < 0.15:
+        pass
+    quick(self, sig, frame)
+
+
+process.StopFlag._on_signal = late
+stop = process.StopFlag()
+q = queue.SimpleQueue()
+threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGTERM)).start()
+while not stop():
+    try:
+        q.get(timeout=0.1)
+    except queue.Empty:
+        pass
+print("stopped", flush=True)
+"""
+
+
+def test_a_stop_signal_in_the_middle_of_a_wait_stops_the_loop() -> None:
+    """The service that did not stop within 10 s of SIGTERM (CI, three times) had its main
+    thread waiting forever in ``SimpleQueue.get(timeout=0.1)``: the flag's handler had
+    interrupted the wait and returned after its deadline, and CPython 3.11 takes the negative
+    time left for "no timeout". With the handler alone (the flag before this test) this loop
+    never ends; the flag now blocks the signals and reads them between waits."""
+    try:
+        p = subprocess.run([sys.executable, "-c", WAIT_FOR_STOP], capture_output=True,
+                           text=True, timeout=20)
+    except subprocess.TimeoutExpired:
+        raise AssertionError("the loop did not stop within 20 s of SIGTERM") from None
+    assert p.returncode == 0 and "stopped" in p.stdout, p.stderr
