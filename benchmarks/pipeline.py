@@ -67,7 +67,8 @@ def lockstep(trials: int) -> None:
 
 def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
                   spin_ms: float = 0.0, live: LiveConfig | None = None,
-                  watched: bool = True, warm_ms: float = 0.0, prewarm_ms: float = 0.0) -> dict:
+                  watched: bool = True, warm_ms: float = 0.0, prewarm_ms: float = 0.0,
+                  resume: str | None = None) -> dict:
     tmp = tempfile.mkdtemp()
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
     cfg = build_config("cartpole-irawc", {
@@ -76,6 +77,7 @@ def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = 
         "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
         "zenoh.base_port": free_port_block(), "zenoh.control_qos": qos, "control_sched": sched,
         "deadline_spin_ms": spin_ms, "warm_wait_ms": warm_ms, "prewarm_ms": prewarm_ms,
+        "persist.resume": resume,
         **({} if live is None else {"live": live.model_dump()})})
     # The watching user is a process of its own, as a Foxglove app or a browser would be.
     watcher = _WatcherProcess(live) if live is not None and watched else None
@@ -114,20 +116,24 @@ def _calm_line(lat: np.ndarray, calm: np.ndarray, over: float = 2.0) -> str:
 
 def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
              spin_ms: float = 0.0, warms: tuple[float, ...] = (0.0,), reps: int = 1,
-             prewarms: tuple[float, ...] = (0.0,)) -> None:
-    """One realtime run per setting (each warm wait with each prewarm), ``reps`` times in turn
-    (so that the host's minutes weigh on each alike); with several settings, their pooled
-    figures at the end."""
-    settings = [(w, p) for w in warms for p in prewarms]
-    pooled: dict[tuple[float, float], list[dict]] = {wp: [] for wp in settings}
+             prewarms: tuple[float, ...] = (0.0,), resumes: tuple[str | None, ...] = (None,)
+             ) -> None:
+    """One realtime run per setting (each warm wait with each prewarm, each fresh or resumed
+    from a recording: its learner starts with that database), ``reps`` times in turn (so that
+    the host's minutes weigh on each alike); with several settings, their pooled figures at
+    the end."""
+    settings = [(w, p, z) for w in warms for p in prewarms for z in resumes]
+    pooled: dict[tuple[float, float, str | None], list[dict]] = {s: [] for s in settings}
     for _ in range(reps):
-        for w, p in settings:
-            r = _realtime_run(seconds, hogs, qos, sched, spin_ms, warm_ms=w, prewarm_ms=p)
-            pooled[w, p].append(r)
+        for w, p, z in settings:
+            r = _realtime_run(seconds, hogs, qos, sched, spin_ms, warm_ms=w, prewarm_ms=p,
+                              resume=z)
+            pooled[w, p, z].append(r)
             dev, lat, load = r["dev"], r["lat"], r["load"]
             print(f"{r['states']} states over {r['span']:.1f} s; deadline misses {r['misses']}; "
                   f"faults {r['faults']}; {hogs} CPU hogs; control QoS {'on' if qos else 'off'}, "
-                  f"{sched}, spin {spin_ms:g} ms, warm wait {w:g} ms, prewarm {p:g} ms; "
+                  f"{sched}, spin {spin_ms:g} ms, warm wait {w:g} ms, prewarm {p:g} ms, "
+                  f"{'resumed from ' + z if z else 'fresh'}; "
                   f"load average at the end {load[0]:.1f} {load[1]:.1f}")
             print(f"  period: |period - 100 ms| p50 {np.median(dev):.3f} "
                   f"p99 {np.percentile(dev, 99):.3f} max {dev.max():.3f} ms")
@@ -135,14 +141,15 @@ def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice
                   f"{np.percentile(lat, 99):.2f} ms, max {lat.max():.2f} ms")
             print(_calm_line(lat, r["calm"]), flush=True)
     if len(settings) > 1 or reps > 1:
-        print("| warm wait | prewarm | runs | states | misses | latency p50 | p99 | max | "
-              "jitter p99 | calm | calm p50 | calm p99 |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-        for (w, p), rs in pooled.items():
+        print("| warm wait | prewarm | database | runs | states | misses | latency p50 | p99 | "
+              "max | jitter p99 | calm | calm p50 | calm p99 |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for (w, p, z), rs in pooled.items():
             lat = np.concatenate([r["lat"] for r in rs])
             dev = np.concatenate([r["dev"] for r in rs])
             calm = np.concatenate([r["calm"] for r in rs])
-            print(f"| {w:g} ms | {p:g} ms | {len(rs)} | {sum(r['states'] for r in rs)} | "
+            print(f"| {w:g} ms | {p:g} ms | {'resumed' if z else 'fresh'} | {len(rs)} | "
+                  f"{sum(r['states'] for r in rs)} | "
                   f"{sum(r['misses'] for r in rs)} | {np.median(lat):.2f} ms | "
                   f"{np.percentile(lat, 99):.2f} ms | {lat.max():.2f} ms | "
                   f"{np.percentile(dev, 99):.3f} ms | {calm.mean():.0%} | "
@@ -254,18 +261,21 @@ def watch(port: int, web_port: int) -> None:
 
 
 def live(seconds: float, reps: int, hogs: int = 0, sched: str = "nice",
-         watched: bool = True) -> None:
+         watched: bool = True, prewarm_ms: float = 0.0,
+         views: tuple[bool, ...] = (False, True)) -> None:
+    """The realtime run with the live view off and on in turn (``views``), ``reps`` times."""
     print(f"{'live view':<9} {'states':>6} {'misses':>6} {'latency p50':>11} {'p99':>6} "
           f"{'max':>6} {'|period-100| p99':>16} {'max':>6} {'Foxglove frames':>15} "
           f"{'page events':>11}  load")
-    runs: dict[bool, list[dict]] = {False: [], True: []}
+    runs: dict[bool, list[dict]] = {on: [] for on in views}
     for _ in range(reps):
-        for on in (False, True):
+        for on in views:
             opts = None
             if on:
                 base = free_port_block(2)
                 opts = LiveConfig(enabled=True, port=base, web_port=base + 1)
-            r = _realtime_run(seconds, hogs, sched=sched, live=opts, watched=watched)
+            r = _realtime_run(seconds, hogs, sched=sched, live=opts, watched=watched,
+                              prewarm_ms=prewarm_ms)
             runs[on].append(r)
             lat, dev = r["lat"], r["dev"]
             got = r["received"] or ("-", "-")
@@ -273,7 +283,8 @@ def live(seconds: float, reps: int, hogs: int = 0, sched: str = "nice",
                   f"{np.median(lat):>8.2f} ms {np.percentile(lat, 99):>6.2f} {lat.max():>6.2f} "
                   f"{np.percentile(dev, 99):>13.3f} ms {dev.max():>6.2f} {got[0]:>15} "
                   f"{got[1]:>11}  {r['load'][0]:.1f}", flush=True)
-    for on in (False, True):
+            print(_calm_line(lat, r["calm"]), flush=True)
+    for on in views:
         lat = np.concatenate([r["lat"] for r in runs[on]])
         dev = np.concatenate([r["dev"] for r in runs[on]])
         print(f"all, live view {'on ' if on else 'off'}: latency p50 {np.median(lat):.2f} ms, "
@@ -315,6 +326,8 @@ def main() -> None:
     ap.add_argument("--web-port", type=int, help="watch: the live page's port")
     ap.add_argument("--reps", type=int, default=None,
                     help="live: off / on pairs (2); realtime: rounds of the --warm settings (1)")
+    ap.add_argument("--views", nargs="+", choices=["off", "on"], default=["off", "on"],
+                    help="live: the view off and on in turn (default), or only one")
     ap.add_argument("--unwatched", action="store_true",
                     help="live: the view on, but no client watching it")
     ap.add_argument("--trials", type=int, default=20)
@@ -333,6 +346,9 @@ def main() -> None:
     ap.add_argument("--warm", type=float, nargs="+", default=[0.0], metavar="MS",
                     help="realtime: the plant and explorer poll for their answer for up to MS "
                     "(config warm_wait_ms); several values: a run of each in turn, --reps times")
+    ap.add_argument("--resume", nargs="+", default=[None], metavar="MCAP",
+                    help="realtime: the learner starts with this recording's database "
+                    "(config persist.resume); 'none': fresh; several: a run of each in turn")
     a = ap.parse_args()
     if a.mode == "lockstep":
         lockstep(a.trials)
@@ -341,10 +357,11 @@ def main() -> None:
     elif a.mode == "watch":
         watch(a.port, a.web_port)
     elif a.mode == "live":
-        live(a.seconds, a.reps or 2, a.hogs, a.sched, not a.unwatched)
+        live(a.seconds, a.reps or 2, a.hogs, a.sched, not a.unwatched, a.prewarm[0],
+             tuple(v == "on" for v in a.views))
     else:
         realtime(a.seconds, a.hogs, not a.no_qos, a.sched, a.spin, tuple(a.warm), a.reps or 1,
-                 tuple(a.prewarm))
+                 tuple(a.prewarm), tuple(None if z in (None, "none") else z for z in a.resume))
 
 
 if __name__ == "__main__":

@@ -120,6 +120,13 @@ def zenoh_config(cfg: RunConfig, process: str) -> zenoh.Config:
     return conf
 
 
+# The control topics: Zenoh priority REAL_TIME and express (``zenoh.control_qos``).
+CONTROL_TOPICS = ("plant/state", "explorer/action")
+# The messages of a lockstep step, each waited for in turn: plant -> explorer -> learner ->
+# explorer -> plant. Express (not batched) in lockstep, at their own priority.
+LOCKSTEP_PATH = (*CONTROL_TOPICS, "explorer/transition", "learner/weights")
+
+
 class Inbox:
     """A subscriber's queue of (key, bytes, encoding), checked and decoded on the consumer's
     side: the callback only enqueues."""
@@ -281,12 +288,16 @@ class Bus:
     def put(self, suffix: str, payload: bytes) -> None:
         pub = self._pubs.get(suffix)
         if pub is None:
-            realtime = self.cfg.zenoh.control_qos and suffix in ("plant/state", "explorer/action")
+            realtime = self.cfg.zenoh.control_qos and suffix in CONTROL_TOPICS
+            # A lockstep step waits for each of its four messages in turn: batching any of
+            # them (Zenoh's default) holds the whole step up (1.7x RAWC steps/s without).
+            express = realtime or (self.cfg.zenoh.control_qos and self.cfg.clock == "lockstep"
+                                   and suffix in LOCKSTEP_PATH)
             pub = self.session.declare_publisher(
                 key(self.run_id, suffix),
                 congestion_control=zenoh.CongestionControl.BLOCK,
                 priority=zenoh.Priority.REAL_TIME if realtime else zenoh.Priority.DATA,
-                express=realtime,
+                express=express,
                 encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(TOPICS[suffix].schema),
             )
             self._pubs[suffix] = pub
