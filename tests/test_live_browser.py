@@ -495,12 +495,36 @@ def _shoot(b: _Chromium) -> _Shot:
                  colours)
 
 
+def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
+    """``mask`` grown by ``r`` pixels each way (a square neighbourhood)."""
+    h, w = mask.shape
+    padded = np.pad(mask, r)
+    out = np.zeros_like(mask)
+    for dy in range(2 * r + 1):
+        for dx in range(2 * r + 1):
+            out |= padded[dy:dy + h, dx:dx + w]
+    return out
+
+
 def _like_draw_py(plant: np.ndarray, ref: np.ndarray, colours: dict[str, tuple[int, int, int]],
                   names: tuple[str, ...], tol: float) -> None:
     """The page's picture and draw.py's of the same state, at the same size: each colour's
-    pixels about as many, and where draw.py has them (centroids within ``tol`` pixels)."""
+    pixels about as many, and where draw.py has them (centroids within ``tol`` pixels).
+
+    Each colour is compared where neither picture has another colour of the plant on or
+    beside it. A part drawn over another (the cart over a bound line it stands at) hides it
+    differently in the two rasterisers by a pixel or so, and two bound lines far apart put
+    their centroid in the middle: a line losing 3 % more of its pixels in one picture moved
+    that centroid 5 px (a CI run, 2026-12-21). What both pictures show is compared alike."""
+    others = {n: c for n, c in colours.items() if n not in ("BG", "CURVE")}
     for name in names:
-        got, want = _mask(plant, colours[name]), _mask(ref, colours[name])
+        hidden = np.zeros(plant.shape[:2], dtype=bool)
+        for other, c in others.items():
+            if other != name:
+                hidden |= _mask(plant, c) | _mask(ref, c)
+        hidden = _dilate(hidden, 2)  # the anti-aliased edge between two parts
+        got = _mask(plant, colours[name]) & ~hidden
+        want = _mask(ref, colours[name]) & ~hidden
         assert got.sum() > 0, f"no {name} pixels in the plant canvas"
         assert 0.5 < got.sum() / want.sum() < 2.0, f"{name}: {got.sum()} px, draw.py {want.sum()}"
         off = np.abs(_centroid(got) - _centroid(want))
