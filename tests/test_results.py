@@ -110,3 +110,29 @@ def test_the_trials_after_the_threshold_are_summed_up_per_algorithm():
     assert table[2] == ("| irawc | 2 | 11 [10-12] | 0.00 [0.00-0.00] | 0.688 [0.375-1.000] | "
                         "25.0% [0.0%-50.0%] |")
     assert after_table(rows[2:], 0.75) == []
+
+
+def test_the_variance_scan_chooses_by_seeds_reached_then_median():
+    """The rule of docs/results.md: most seeds reaching the threshold, then the lower median
+    (a seed that did not reach it beyond any that did), over the seeds every variance ran;
+    a tie left keeps the profiles' variance."""
+    from irl.tools.results import variance_choice
+
+    def rows(member, variance, hits):
+        return [{"member": member, "variance": variance, "seed": s, "to_threshold": h}
+                for s, h in enumerate(hits, 1)]
+
+    scan = (rows("a", 10.0, [None, None, 474]) + rows("a", 25.0, [237, 233, None])
+            + rows("a", 50.0, [209, 276, 224]) + rows("a", 100.0, [243, 154]))  # seed 3 missing
+    scan += rows("b", 25.0, [300, None, None]) + rows("b", 50.0, [100, None, None])
+    scan += rows("c", 25.0, [None, None]) + rows("c", 50.0, [None, None])  # a tie: keep 25
+    scan += rows("d", 50.0, [400, 500]) + rows("d", 100.0, [500, 400])  # a tie without 25
+    scan += rows("e", 25.0, [1, 2])  # one variance: no choice to make
+    table = variance_choice(scan, keep=25.0)
+    assert table[2] == ("| a | 1, 2 | 10: 0/2, - | 25: 2/2, 235 | 50: 2/2, 242.5 | "
+                        "100: 2/2, 198.5 | **100** |")  # seeds 1 and 2 only
+    # 1 of 3 each, both medians beyond the cap: a tie, so 25 stays (though 50's one was faster)
+    assert table[3] == "| b | 1, 2, 3 | 25: 1/3, - | 50: 1/3, - | **25** |"
+    assert table[4].endswith("| **25** |") and table[5].endswith("| **50** |")
+    assert len(table) == 6
+    assert variance_choice(rows("e", 25.0, [1, 2])) == []

@@ -23,6 +23,8 @@ from irl.tools.thesis import FIGURES, ylim
 from irl.tools.thesis import threshold as thesis_threshold
 
 RUN_JSON = "an `irl train` run JSON"
+# The exploration variance the profiles used before the lift's scan: a tie there keeps it.
+PROFILES_VARIANCE = {"lift": 25.0}
 
 
 def load_run(path: Path) -> dict:
@@ -177,6 +179,43 @@ def after_table(rows: list[dict], threshold: float) -> list[str]:
     return out
 
 
+def variance_choice(rows: list[dict], keep: float | None = None) -> list[str]:
+    """The variance scan's rule (issue 13, fixed in docs/results.md before its figures were
+    in), per member (algorithm and variant without the variance) run at several exploration
+    variances: the variance at which the most seeds reach the threshold, ties broken by the
+    lower median of trials to it, a seed that did not reach it counted as beyond any that did.
+    Only the seeds that every variance of the member ran take part. Ties left (the same count
+    and median) go to ``keep`` (the profiles' variance) if it is among them, else to the lower
+    variance. One table row per member; [] when no member ran at two variances."""
+    by: dict[str, dict[float, dict[int, dict]]] = defaultdict(lambda: defaultdict(dict))
+    for r in rows:
+        by[r["member"]][r["variance"]][r["seed"]] = r
+    out = []
+    for member, at in sorted(by.items()):
+        if len(at) < 2:
+            continue
+        seeds = sorted(set.intersection(*(set(v) for v in at.values())))
+        if not seeds:
+            continue
+        score = {}
+        for v, runs in at.items():
+            hits = [runs[s]["to_threshold"] for s in seeds]
+            reached = sum(h is not None for h in hits)
+            median = float(np.median([math.inf if h is None else h for h in hits]))
+            score[v] = (-reached, median, v != keep, v)
+        chosen = min(score, key=score.__getitem__)
+        cells = [f"{-score[v][0]}/{len(seeds)}, "
+                 + ("-" if math.isinf(score[v][1]) else f"{score[v][1]:g}") for v in sorted(at)]
+        out.append(f"| {member} | {', '.join(map(str, seeds))} | "
+                   + " | ".join(f"{v:g}: {c}" for v, c in zip(sorted(at), cells, strict=True))
+                   + f" | **{chosen:g}** |")
+    if not out:
+        return []
+    width = max(line.count("|") for line in out) - 4
+    return ["| member | seeds | " + " | ".join(["variance: reached, median trials"] * width)
+            + " | chosen |", "|---|---|" + "---|" * width + "---|", *out]
+
+
 def plot_runs(groups: dict[str, list[dict]], out: Path, threshold: float,
               plant: str = "cartpole", window: int = 10, clock: str = "lockstep") -> Path:
     """Per algorithm: the mean over seeds with its min-max band, to the shortest run's end,
@@ -238,6 +277,7 @@ def report(paths: list[str], out: str | None, threshold: float | None = None,
         row = run_row(run, threshold)
         several = len(variances[row["algorithm"]]) > 1
         row["name"] = row["algorithm"] + _variant(run, several)
+        row["member"], row["variance"] = row["algorithm"] + _variant(run), _variance(run)
         rows.append(row)
         groups[row["name"]].append(run)
 
@@ -254,6 +294,9 @@ def report(paths: list[str], out: str | None, threshold: float | None = None,
     lines += ["", *summary_table(rows, plant, threshold)]
     if after := after_table(rows, threshold):  # only the runs that reached it and went on
         lines += ["", *after]
+    if choice := variance_choice(rows, keep=PROFILES_VARIANCE.get(plant)):
+        lines += ["", "The variance scan's choice (docs/results.md says the rule):", "",
+                  *choice]
     if out:
         png = plot_runs(groups, Path(out), threshold, plant, window)
         lines.append(f"\n![learning curves]({png.name})")
