@@ -39,7 +39,7 @@ from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
 from irl.services.store import TRANSITIONS, store_dir_of
 from irl.services.transition_log import read_log
-from irl.tools.hoststeal import StealSampler
+from irl.tools.hoststeal import StallSampler, StealSampler
 from irl.tools.profiles import CLEAR, build_config
 from tests.conftest import free_port_block
 
@@ -81,12 +81,17 @@ def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = 
         **({} if live is None else {"live": live.model_dump()})})
     # The watching user is a process of its own, as a Foxglove app or a browser would be.
     watcher = _WatcherProcess(live) if live is not None and watched else None
-    steal = StealSampler()  # the host's stalls, told from ours (tools/hoststeal.py)
+    # The host's stalls, told from ours (tools/hoststeal.py): the canaries where SCHED_FIFO is
+    # allowed, else the coarser steal ticks.
+    canaries, steal = StallSampler(), StealSampler()
+    watched = canaries.start()
     steal.start()
     try:
         res = launch(cfg, quiet=True)
     finally:
         steal.stop()
+        if watched:
+            canaries.stop()
         load = os.getloadavg()
         for b in burners:
             b.kill()
@@ -97,19 +102,25 @@ def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = 
     dev = np.abs(np.diff(t) * 1e3 - 100.0)
     answered = [k for k in range(1, len(st)) if st[k].action_latency is not None]
     lat = np.array([st[k].action_latency for k in answered]) * 1e3
-    # An exchange is calm when no clock tick was stolen within 30 ms of the state it answered.
-    calm = steal.stolen_around(t[np.array(answered, dtype=int) - 1], 0.03) == 0
+    # An exchange is calm when no canary saw a stall from 20 ms before the state it answered to
+    # 10 ms after (the 10 ms test's window), or, without canaries, when no clock tick was
+    # stolen within 30 ms of it.
+    asked = t[np.array(answered, dtype=int) - 1]
+    calm = (~canaries.stalled_around(asked, 0.02, 0.01) if watched
+            else steal.stolen_around(asked, 0.03) == 0)
     return {"states": len(st), "span": t[-1] - t[0], "misses": st[-1].deadline_misses,
             "faults": sum(s.fault for s in st), "load": load, "dev": dev, "lat": lat,
-            "calm": calm, "received": received}
+            "calm": calm, "calm_by": "no canary's stall" if watched else
+            "no CPU stolen within 30 ms", "received": received}
 
 
-def _calm_line(lat: np.ndarray, calm: np.ndarray, over: float = 2.0) -> str:
+def _calm_line(lat: np.ndarray, calm: np.ndarray, over: float = 2.0,
+               by: str = "no canary's stall") -> str:
     """The latency of the calm exchanges, and how many of those over ``over`` ms were calm."""
     slow = lat > over
     if not calm.any():
-        return f"  calm exchanges (no CPU stolen within 30 ms): none of {len(lat)}"
-    return (f"  calm exchanges (no CPU stolen within 30 ms): {calm.mean():.0%}; their latency "
+        return f"  calm exchanges ({by}): none of {len(lat)}"
+    return (f"  calm exchanges ({by}): {calm.mean():.0%}; their latency "
             f"p50 {np.median(lat[calm]):.2f} ms, p99 {np.percentile(lat[calm], 99):.2f} ms; "
             f"of the {slow.sum()} over {over:g} ms, {(slow & calm).sum()} calm")
 
@@ -139,7 +150,7 @@ def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice
                   f"p99 {np.percentile(dev, 99):.3f} max {dev.max():.3f} ms")
             print(f"  state -> action latency: p50 {np.median(lat):.2f} ms, p99 "
                   f"{np.percentile(lat, 99):.2f} ms, max {lat.max():.2f} ms")
-            print(_calm_line(lat, r["calm"]), flush=True)
+            print(_calm_line(lat, r["calm"], by=r["calm_by"]), flush=True)
     if len(settings) > 1 or reps > 1:
         print("| warm wait | prewarm | database | runs | states | misses | latency p50 | p99 | "
               "max | jitter p99 | calm | calm p50 | calm p99 |")
@@ -283,7 +294,7 @@ def live(seconds: float, reps: int, hogs: int = 0, sched: str = "nice",
                   f"{np.median(lat):>8.2f} ms {np.percentile(lat, 99):>6.2f} {lat.max():>6.2f} "
                   f"{np.percentile(dev, 99):>13.3f} ms {dev.max():>6.2f} {got[0]:>15} "
                   f"{got[1]:>11}  {r['load'][0]:.1f}", flush=True)
-            print(_calm_line(lat, r["calm"]), flush=True)
+            print(_calm_line(lat, r["calm"], by=r["calm_by"]), flush=True)
     for on in views:
         lat = np.concatenate([r["lat"] for r in runs[on]])
         dev = np.concatenate([r["dev"] for r in runs[on]])

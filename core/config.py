@@ -533,7 +533,7 @@ class SuperviseConfig(_Strict):
 
 # 2: one model per algorithm and per plant (the tagged unions above); 3: algorithm.backend;
 # 4: minibatch's default 1; 5: the recorder supervised too
-CONFIG_VERSION = 5
+CONFIG_VERSION = 6
 OLD_SUPERVISED = ["explorer", "learner"]  # supervise.processes's default before version 5
 
 
@@ -557,10 +557,12 @@ class RunConfig(_Strict):
         2.0, ge=0, description="realtime: an action later than the next deadline minus this misses"
     )
     control_sched: Literal["nice", "fifo"] = Field(
-        "nice", description="realtime: the plant's and explorer's CPU priority, nice -10 or "
-        "the real-time policy SCHED_FIFO (docs/benchmarks.md: state -> action p50 2.7-3.0 -> "
-        "1.9-2.0 ms, p99 6.0-6.8 -> 4.2-5.0 ms on a 2-core VM; not the default, as at a 10 ms "
-        "period it did not miss fewer deadlines)"
+        "fifo", description="realtime: the plant's and explorer's CPU priority, the real-time "
+        "policy SCHED_FIFO or nice -10 (either needs root or CAP_SYS_NICE; without it they "
+        "warn and run at the default). docs/benchmarks.md, 2-core VM, learner busy: at 10 ms, "
+        "FIFO missed no deadline outside the host's stalls in 6 runs (22 560 such states), "
+        "nice 0-0.23 % of them per run (12 of 11 913); state -> action p50 1.5-1.7 against "
+        "2.2-2.7 ms"
     )
     deadline_spin_ms: float = Field(
         0.0, ge=0, description="realtime: the plant sleeps to this long before a state's "
@@ -609,7 +611,10 @@ class RunConfig(_Strict):
         whole), so the fields the recorded algorithm never read are dropped; older still,
         the cart-pole's ``substeps`` stood beside ``plant.params``. Before version 3 every run
         was torch's; before version 4 an unset ``minibatch`` meant 32; before version 5 the
-        supervisor could not restart the recorder, and its default list is read as today's."""
+        supervisor could not restart the recorder, and its default list is read as today's;
+        before version 6 ``control_sched`` defaulted to nice, which a lockstep run never reads
+        (the plant and the explorer raise their priority only in realtime), so a lockstep
+        recording's is read as today's default too."""
         data = dict(data)
         if data.get("config_version", 1) < 2:
             plant = dict(data.get("plant", {}))
@@ -630,6 +635,9 @@ class RunConfig(_Strict):
                 data.get("supervise", {}).get("processes") == OLD_SUPERVISED):
             # The default of its day, when a recorder could not be restarted: today's default.
             data["supervise"] = {k: v for k, v in data["supervise"].items() if k != "processes"}
+        if (data.get("config_version", 1) < 6 and data.get("clock") == "lockstep"
+                and data.get("control_sched") == "nice"):
+            data["control_sched"] = cls.model_fields["control_sched"].default
         data["config_version"] = CONFIG_VERSION
         return cls.model_validate(data)
 

@@ -129,6 +129,25 @@ def test_a_recording_before_version_5_supervised_what_it_could_and_reads_as_toda
     assert RunConfig.from_recorded(old).supervise.processes == ["explorer", "learner"]
 
 
+def test_a_lockstep_recording_before_version_6_reads_control_sched_as_today():
+    """control_sched's default became FIFO in config_version 6. A lockstep run never reads it,
+    so an older lockstep recording's nice is today's default (a sweep's finished run is still
+    finished); a realtime recording ran at nice, and says so still."""
+    from irl.core.config import RunConfig
+
+    today = build_config("cartpole-irawc")
+    assert today.clock == "lockstep" and today.control_sched == "fifo"
+    old = today.model_dump(mode="json")
+    old["config_version"] = 5
+    old["control_sched"] = "nice"
+    assert RunConfig.from_recorded(old) == today
+    old["clock"] = "realtime"
+    assert RunConfig.from_recorded(old).control_sched == "nice"
+    old["config_version"] = 6
+    old["clock"] = "lockstep"  # chosen today: kept
+    assert RunConfig.from_recorded(old).control_sched == "nice"
+
+
 def test_a_recording_before_version_4_without_minibatch_meant_32():
     """The default minibatch became Table 7.2's per-sample loop (1) in config_version 4: a
     recorded config of an earlier version that left it unset ran with 32, and replays so."""

@@ -7,7 +7,7 @@ import pytest
 
 from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
-from irl.tools.hoststeal import StealSampler
+from irl.tools.hoststeal import StallSampler, StealSampler
 from irl.tools.profiles import CLEAR
 from tests.conftest import launch_config
 
@@ -118,24 +118,37 @@ def test_realtime_chunks_are_whole_minibatches_of_about_a_millisecond():
 
 
 def _run_at_10_ms(tmp_path, run_id: str) -> dict[str, np.ndarray]:
-    """An 8 s busy-learner run at 100 Hz with the host's steal sampled beside it: per state
+    """An 8 s busy-learner run at 100 Hz, the plant and the explorer under SCHED_FIFO (what a
+    100 Hz plant needs: under nice, beside a busy machine's other work, tens of deadlines a run
+    are ours; docs/benchmarks.md), with the host's stalls watched beside it: per state
     whether its action missed, whether it was a control fault (``fault_misses`` misses in a
-    row: a 30 ms stall) and whether it was *calm* (not a clock tick of CPU time stolen
-    within 30 ms of it); the period's deviation between calm neighbours; the latency of calm
-    states; the learner's updates per step."""
-    steal = StealSampler()
+    row: a 30 ms stall) and whether it was *calm*; the period's deviation between calm
+    neighbours; the latency of calm states; the learner's updates per step.
+
+    A state is calm when no canary (tools/hoststeal.py ``StallSampler``) saw a CPU withheld
+    from 20 ms before it to its next period, the backlog of a stall included; without the
+    right to SCHED_FIFO, when no clock tick of steal was counted within 30 ms of it (coarser:
+    a burst of a few milliseconds may not show). ``steal_calm`` is the second criterion
+    always, to print beside the first."""
+    canaries, steal = StallSampler(), StealSampler()
+    watched = canaries.start()
     steal.start()
     try:
-        states, stats = _busy_learner_run(tmp_path, run_id, 8.0, **{"plant.params": {"dt": 0.01}})
+        states, stats = _busy_learner_run(tmp_path, run_id, 8.0, **{
+            "plant.params": {"dt": 0.01}, "control_sched": "fifo"})
     finally:
         steal.stop()
+        if watched:
+            canaries.stop()
     t = np.array([s.wall_time for s in states])
     assert len(states) >= 700  # ~8 s at 100 Hz (less the start and the stop)
     assert abs((t[-1] - t[0]) / (len(t) - 1) - 0.01) < 2e-4  # no drift
-    calm = steal.stolen_around(t, 0.03) == 0
+    steal_calm = steal.stolen_around(t, 0.03) == 0
+    calm = ~canaries.stalled_around(t, 0.02, 0.01) if watched else steal_calm
     answered = np.array([s.action_latency is not None for s in states])
     return {"missed": np.array([s.action_missed for s in states]), "calm": calm,
-            "fault": np.array([s.fault for s in states]),
+            "steal_calm": steal_calm, "fault": np.array([s.fault for s in states]),
+            "since_start": t - t[0], "canaries": np.full(len(t), watched),
             "dev": np.abs(np.diff(t) - 0.01)[calm[1:] & calm[:-1]],
             "lat": np.array([s.action_latency for s in states if s.action_latency is not None])[
                 calm[answered]],
@@ -148,24 +161,28 @@ def test_a_10_ms_period_holds_with_the_learner_busy(tmp_path, figures):
     states on their absolute deadlines, actions in time. Tolerances for a busy 2-core machine;
     the quiet figures are in docs/benchmarks.md (``python -m benchmarks.period10``).
 
-    On a VM the hypervisor withholds the vCPUs in bursts of tens of milliseconds, and at 10 ms
-    each burst misses a deadline or two whatever the controller does (``benchmarks.period10``
-    finds every miss of a minute's run inside one). So each state is set against the CPU time
-    stolen around it (``/proc/stat``): the 0.5 % of misses allowed is of the *calm* states, none
-    stolen within 30 ms, and counts only the misses among them; none of them may be a control
-    fault, and jitter and latency are taken there too. The host leaves some runs few calm
-    states: then up to two more runs add theirs, and if 300 are still not reached the test
-    skips, saying how much was stolen."""
+    On a VM the hypervisor withholds the vCPUs in bursts of up to tens of milliseconds, and at
+    10 ms each burst misses a deadline or two whatever the controller does
+    (``benchmarks.period10`` finds the misses inside them). So each state is set against the
+    host's stalls around it (``_run_at_10_ms``): the 0.5 % of misses allowed is of the *calm*
+    states and counts only the misses among them; none of them may be a control fault, and
+    jitter and latency are taken there too. The host leaves some runs few calm states: then up
+    to two more runs add theirs, and if 300 are still not reached the test skips, saying how
+    many were not calm."""
     runs = []
     while len(runs) < 3 and sum(r["calm"].sum() for r in runs) < 300:
         runs.append(_run_at_10_ms(tmp_path, f"rt10-{len(runs)}"))
     r = {k: np.concatenate([run[k] for run in runs]) for k in runs[0]}
-    missed, calm, fault = r["missed"], r["calm"], r["fault"]
-    counts = (f"{len(runs)} run(s), {len(calm)} states, {missed.sum()} deadline misses and "
-              f"{fault.sum()} faults, {(missed & calm).sum()} and {(fault & calm).sum()} of them "
-              f"among the {calm.sum()} calm states")
+    missed, calm, fault, steal_calm = r["missed"], r["calm"], r["fault"], r["steal_calm"]
+    by = "the canaries" if r["canaries"].all() else "the steal ticks"
+    counts = (f"calm by {by}: {len(runs)} run(s), {len(calm)} states, {missed.sum()} deadline "
+              f"misses and {fault.sum()} faults, {(missed & calm).sum()} and "
+              f"{(fault & calm).sum()} of them among the {calm.sum()} calm states (the steal "
+              f"ticks call {steal_calm.sum()} calm, {(missed & steal_calm).sum()} misses there; "
+              f"the calm misses at {np.round(r['since_start'][missed & calm], 2).tolist()} s "
+              f"into their runs)")
     if calm.sum() < 300:
-        pytest.skip(f"the host stole CPU time around {(~calm).mean():.0%} of the states, ours "
+        pytest.skip(f"the host stalled the CPUs around {(~calm).mean():.0%} of the states, ours "
                     f"cannot be told from its: {counts}")
     figures(f"{counts}; calm |period - 10 ms| p99 {1e3 * np.percentile(r['dev'], 99):.3f} ms, "
             f"latency p50 {1e3 * np.median(r['lat']):.2f} ms p99 "
