@@ -562,7 +562,8 @@ class RunConfig(_Strict):
         "warn and run at the default). docs/benchmarks.md, 2-core VM, learner busy: at 10 ms, "
         "FIFO missed no deadline outside the host's stalls in 6 runs (22 560 such states), "
         "nice 0-0.23 % of them per run (12 of 11 913); state -> action p50 1.5-1.7 against "
-        "2.2-2.7 ms"
+        "2.2-2.7 ms. At 0.1 s in minutes of host stalls its whole-run p99 was worse (13.7-16.6 "
+        "against 5.1-8.0 ms, no deadline missed): nice where that tail matters more"
     )
     deadline_spin_ms: float = Field(
         0.0, ge=0, description="realtime: the plant sleeps to this long before a state's "
