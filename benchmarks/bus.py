@@ -38,6 +38,14 @@ of the pipeline's step is the bus's.
 
 The same mesh over Unix domain sockets (Zenoh's ``unixsock-stream`` links, per-process configs
 in ``zenoh.config_dir``) instead of loopback TCP: the same peers and links, another transport.
+``--link shm`` keeps the TCP mesh and sends every payload through Zenoh's shared memory (its
+``transport_optimization`` with a threshold of 1 byte instead of 3 072, so that every message
+of ours, not only the large ones, is written into a shared segment and only a notice crosses
+the link: the issue's "shared memory transport on one host").
+
+    python -m benchmarks.bus --step --link tcp shm --reps 3
+
+The step's floor over each link in turn, ``--reps`` rounds: an A/B in one invocation.
 """
 
 from __future__ import annotations
@@ -174,15 +182,27 @@ bus.close()
 BLOCK = 50  # round trips of one path before the other's
 
 
-def unix_mesh(folder: Path) -> dict:
-    """Per-process Zenoh configs in ``folder`` for the embedded mesh over Unix domain sockets
-    (``unixsock-stream``) instead of loopback TCP; the overrides that make a run use them."""
-    def endpoint(p: str) -> str:
-        return f"unixsock-stream/{folder}/{p}.sock"
+# Zenoh's shared memory for every payload: the default threshold (3 072 B) leaves all of our
+# messages but a MIMO weights vector on the link itself.
+SHM_SETTINGS = {"transport/shared_memory/enabled": True,
+                "transport/shared_memory/transport_optimization/enabled": True,
+                "transport/shared_memory/transport_optimization/message_size_threshold": 1}
 
+
+def mesh_files(folder: Path, link: str) -> dict:
+    """Per-process Zenoh configs in ``folder`` for the embedded mesh over ``link``: Unix domain
+    sockets (``unixsock-stream``) instead of loopback TCP, or loopback TCP with every payload
+    in shared memory; the overrides that make a run use them."""
+    def endpoint(p: str) -> str:
+        if link == "unix":
+            return f"unixsock-stream/{folder}/{p}.sock"
+        return f"tcp/127.0.0.1:{base + PROCESSES.index(p)}"
+
+    base = free_port_block()
     for p in PROCESSES:
         conf: dict = {}
-        for path, value in mesh_settings(p, endpoint).items():  # "a/b/c" -> nested keys
+        settings = mesh_settings(p, endpoint) | (SHM_SETTINGS if link == "shm" else {})
+        for path, value in settings.items():  # "a/b/c" -> nested keys
             *parents, leaf = path.split("/")
             node = conf
             for k in parents:
@@ -194,7 +214,7 @@ def unix_mesh(folder: Path) -> dict:
 
 def link_overrides(link: str) -> dict:
     """The config overrides of ``--link``: none for the embedded TCP mesh."""
-    return {} if link == "tcp" else unix_mesh(Path(tempfile.mkdtemp(prefix="irl-unix-")))
+    return {} if link == "tcp" else mesh_files(Path(tempfile.mkdtemp(prefix="irl-mesh-")), link)
 X = [0.1234567890123, -0.9876543210987, 3.14159265358979, 0.5]  # a cart-pole state's width
 
 
@@ -329,13 +349,20 @@ def main() -> None:
     ap.add_argument("--prewarm", type=float, default=0.0,
                     help="ms: a fifth path, the services' with both sides' Python run on a "
                     "dummy message this long before each state (needs --pause)")
-    ap.add_argument("--link", choices=["tcp", "unix"], default="tcp",
-                    help="the mesh's transport: loopback TCP (the embedded default) or Unix "
-                    "domain sockets")
+    ap.add_argument("--link", choices=["tcp", "unix", "shm"], nargs="+", default=["tcp"],
+                    help="the mesh's transport: loopback TCP (the embedded default), Unix "
+                    "domain sockets, or TCP with every payload in shared memory; with --step, "
+                    "several are run in turn")
+    ap.add_argument("--reps", type=int, default=1, help="--step: rounds over the links")
     a = ap.parse_args()
     if a.step:
-        step_floor(a.n, a.link)
+        for _ in range(a.reps):
+            for link in a.link:
+                step_floor(a.n, link)
         return
+    if len(a.link) > 1:
+        ap.error("one --link at a time without --step (the paths alternate within a run)")
+    a.link = a.link[0]
     cfg = build_config("cartpole-rawc", {"run_id": "bench-bus",
                                          "zenoh.base_port": free_port_block(),
                                          **link_overrides(a.link)})

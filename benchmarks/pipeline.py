@@ -1,6 +1,6 @@
 """The four-process pipeline over Zenoh: lockstep throughput and realtime latency / jitter.
 
-    python -m benchmarks.pipeline lockstep [--trials 20]
+    python -m benchmarks.pipeline lockstep [--trials 20] [--link tcp shm --reps 2]
     python -m benchmarks.pipeline realtime [--seconds 60] [--hogs 2]
     python -m benchmarks.pipeline intensity [--trials 10]
     python -m benchmarks.pipeline live [--seconds 60] [--reps 2] [--hogs 0] [--sched fifo]
@@ -34,6 +34,7 @@ import tempfile
 
 import numpy as np
 
+from benchmarks.bus import link_overrides
 from irl.core.config import LiveConfig
 from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
@@ -48,21 +49,26 @@ def _states(path):
     return [m for _t, m in iter_messages(path, {"plant/state"})]
 
 
-def lockstep(trials: int) -> None:
-    tmp = tempfile.mkdtemp()
-    for profile, extra in (("cartpole-rawc", {}), ("cartpole-irawc", {})):
-        cfg = build_config(profile, {"run_id": f"bench-{profile}", "recordings_dir": tmp,
-                                     "stop.trials": trials, "stop.average": CLEAR,
-                                     "zenoh.base_port": free_port_block(), **extra})
-        res = launch(cfg, quiet=True)
-        st = _states(res.recording)
-        span = st[-1].wall_time - st[0].wall_time
-        size = res.recording.stat().st_size
-        log = read_log(store_dir_of(res.recording) / TRANSITIONS)
-        store = (log.size - log.starts[0]) / len(log.messages)
-        print(f"{profile:<15} {len(st):>6} steps in {span:6.1f} s: {len(st) / span:7.1f} "
-              f"steps/s; MCAP {size / len(st):6.0f} bytes per step; store {store:5.1f} bytes "
-              "per transition")
+def lockstep(trials: int, links: tuple[str, ...] = ("tcp",), reps: int = 1) -> None:
+    """Each profile's run over each of ``links`` in turn (``benchmarks.bus --link``), ``reps``
+    rounds."""
+    for _ in range(reps):
+        for profile in ("cartpole-rawc", "cartpole-irawc"):
+            for link in links:
+                tmp = tempfile.mkdtemp()
+                cfg = build_config(profile, {"run_id": f"bench-{profile}", "recordings_dir": tmp,
+                                             "stop.trials": trials, "stop.average": CLEAR,
+                                             "zenoh.base_port": free_port_block(),
+                                             **link_overrides(link)})
+                res = launch(cfg, quiet=True)
+                st = _states(res.recording)
+                span = st[-1].wall_time - st[0].wall_time
+                size = res.recording.stat().st_size
+                log = read_log(store_dir_of(res.recording) / TRANSITIONS)
+                store = (log.size - log.starts[0]) / len(log.messages)
+                print(f"{profile:<15} {link:<4} {len(st):>6} steps in {span:6.1f} s: "
+                      f"{len(st) / span:7.1f} steps/s; MCAP {size / len(st):6.0f} bytes per "
+                      f"step; store {store:5.1f} bytes per transition", flush=True)
 
 
 def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
@@ -336,12 +342,16 @@ def main() -> None:
     ap.add_argument("--port", type=int, help="watch: the live view's Foxglove port")
     ap.add_argument("--web-port", type=int, help="watch: the live page's port")
     ap.add_argument("--reps", type=int, default=None,
-                    help="live: off / on pairs (2); realtime: rounds of the --warm settings (1)")
+                    help="live: off / on pairs (2); realtime: rounds of the --warm settings (1); "
+                    "lockstep: rounds of the --link settings (1)")
     ap.add_argument("--views", nargs="+", choices=["off", "on"], default=["off", "on"],
                     help="live: the view off and on in turn (default), or only one")
     ap.add_argument("--unwatched", action="store_true",
                     help="live: the view on, but no client watching it")
     ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--link", choices=["tcp", "unix", "shm"], nargs="+", default=["tcp"],
+                    help="lockstep: the mesh's transport (benchmarks.bus --link); several: a "
+                    "run of each in turn, --reps rounds")
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside the run")
     ap.add_argument("--no-qos", action="store_true",
@@ -362,7 +372,7 @@ def main() -> None:
                     "(config persist.resume); 'none': fresh; several: a run of each in turn")
     a = ap.parse_args()
     if a.mode == "lockstep":
-        lockstep(a.trials)
+        lockstep(a.trials, tuple(a.link), a.reps or 1)
     elif a.mode == "intensity":
         intensity(a.trials)
     elif a.mode == "watch":
