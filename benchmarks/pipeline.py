@@ -74,13 +74,15 @@ def lockstep(trials: int, links: tuple[str, ...] = ("tcp",), reps: int = 1) -> N
 def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
                   spin_ms: float = 0.0, live: LiveConfig | None = None,
                   watched: bool = True, warm_ms: float = 0.0, prewarm_ms: float = 0.0,
-                  resume: str | None = None, link: str = "tcp") -> dict:
+                  resume: str | None = None, link: str = "tcp", learner: str = "busy") -> dict:
     tmp = tempfile.mkdtemp()
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
     cfg = build_config("cartpole-irawc", {
         "run_id": "bench-rt", "recordings_dir": tmp, "clock": "realtime",
         "stop.duration_s": seconds, "stop.trials": CLEAR, "stop.average": CLEAR,
-        "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
+        # busy: n1, n_inf so large that the internal loop never catches up; profile: the
+        # profile's own (1 000 sample updates a step, about a millisecond of a 0.1 s period)
+        **({"algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000} if learner == "busy" else {}),
         "zenoh.base_port": free_port_block(), "zenoh.control_qos": qos, "control_sched": sched,
         "deadline_spin_ms": spin_ms, "warm_wait_ms": warm_ms, "prewarm_ms": prewarm_ms,
         "persist.resume": resume, **link_overrides(link),
@@ -114,7 +116,13 @@ def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = 
     asked = t[np.array(answered, dtype=int) - 1]
     calm = (~canaries.stalled_around(asked, 0.02, 0.01) if watched
             else steal.stolen_around(asked, 0.03) == 0)
+    # A miss is marked on the state after it: its action was due in the period before, so it
+    # is the host's when a canary saw a stall from 20 ms before that period to 10 ms after.
+    marked = np.array([s.action_missed for s in st])
+    stalled = (canaries.stalled_around(t[marked], 0.12, 0.01) if watched
+               else steal.stolen_around(t[marked] - 0.05, 0.07) > 0)
     return {"states": len(st), "span": t[-1] - t[0], "misses": st[-1].deadline_misses,
+            "calm_misses": int((~stalled).sum()),
             "faults": sum(s.fault for s in st), "load": load, "dev": dev, "lat": lat,
             "calm": calm, "calm_by": "no canary's stall" if watched else
             "no CPU stolen within 30 ms", "received": received}
@@ -134,7 +142,7 @@ def _calm_line(lat: np.ndarray, calm: np.ndarray, over: float = 2.0,
 def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
              spin_ms: float = 0.0, warms: tuple[float, ...] = (0.0,), reps: int = 1,
              prewarms: tuple[float, ...] = (0.0,), resumes: tuple[str | None, ...] = (None,),
-             links: tuple[str, ...] = ("tcp",)) -> None:
+             links: tuple[str, ...] = ("tcp",), learner: str = "busy") -> None:
     """One realtime run per setting (each warm wait with each prewarm, each fresh or resumed
     from a recording: its learner starts with that database, each over each mesh link),
     ``reps`` times in turn (so that the host's minutes weigh on each alike); with several
@@ -144,13 +152,14 @@ def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice
     for _ in range(reps):
         for w, p, z, k in settings:
             r = _realtime_run(seconds, hogs, qos, sched, spin_ms, warm_ms=w, prewarm_ms=p,
-                              resume=z, link=k)
+                              resume=z, link=k, learner=learner)
             pooled[w, p, z, k].append(r)
             dev, lat, load = r["dev"], r["lat"], r["load"]
-            print(f"{r['states']} states over {r['span']:.1f} s; deadline misses {r['misses']}; "
+            print(f"{r['states']} states over {r['span']:.1f} s; deadline misses {r['misses']} "
+                  f"({r['calm_misses']} outside the host's stalls); "
                   f"faults {r['faults']}; {hogs} CPU hogs; control QoS {'on' if qos else 'off'}, "
                   f"{sched}, spin {spin_ms:g} ms, warm wait {w:g} ms, prewarm {p:g} ms, "
-                  f"{'resumed from ' + z if z else 'fresh'}, {k} links; "
+                  f"{'resumed from ' + z if z else 'fresh'}, {k} links, learner {learner}; "
                   f"load average at the end {load[0]:.1f} {load[1]:.1f}")
             print(f"  period: |period - 100 ms| p50 {np.median(dev):.3f} "
                   f"p99 {np.percentile(dev, 99):.3f} max {dev.max():.3f} ms")
@@ -354,6 +363,9 @@ def main() -> None:
                     "several: a run of each in turn, --reps rounds")
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside the run")
+    ap.add_argument("--learner", choices=["busy", "profile"], default="busy",
+                    help="realtime: the learner kept busy (default) or at the profile's "
+                    "intensity, idle most of the period")
     ap.add_argument("--no-qos", action="store_true",
                     help="states and actions without Zenoh REAL_TIME priority and express")
     ap.add_argument("--sched", choices=["nice", "fifo"], default="nice",
@@ -383,7 +395,7 @@ def main() -> None:
     else:
         realtime(a.seconds, a.hogs, not a.no_qos, a.sched, a.spin, tuple(a.warm), a.reps or 1,
                  tuple(a.prewarm), tuple(None if z in (None, "none") else z for z in a.resume),
-                 tuple(a.link))
+                 tuple(a.link), a.learner)
 
 
 if __name__ == "__main__":
