@@ -141,15 +141,18 @@ def _run_at_10_ms(tmp_path, run_id: str) -> dict[str, np.ndarray]:
         if watched:
             canaries.stop()
     t = np.array([s.wall_time for s in states])
+    # Periods, not states: after a control fault the plant parks and comes back on the grid at
+    # the first deadline still ahead, its step ids skipping the parked periods.
+    periods = np.array([s.step for s in states])
     assert len(states) >= 700  # ~8 s at 100 Hz (less the start and the stop)
-    assert abs((t[-1] - t[0]) / (len(t) - 1) - 0.01) < 2e-4  # no drift
+    assert abs((t[-1] - t[0]) / (periods[-1] - periods[0]) - 0.01) < 2e-4  # no drift
     steal_calm = steal.stolen_around(t, 0.03) == 0
     calm = ~canaries.stalled_around(t, 0.02, 0.01) if watched else steal_calm
     answered = np.array([s.action_latency is not None for s in states])
     return {"missed": np.array([s.action_missed for s in states]), "calm": calm,
             "steal_calm": steal_calm, "fault": np.array([s.fault for s in states]),
             "since_start": t - t[0], "canaries": np.full(len(t), watched),
-            "dev": np.abs(np.diff(t) - 0.01)[calm[1:] & calm[:-1]],
+            "dev": np.abs(np.diff(t) - 0.01 * np.diff(periods))[calm[1:] & calm[:-1]],
             "lat": np.array([s.action_latency for s in states if s.action_latency is not None])[
                 calm[answered]],
             "upd": np.array([s.updates for s in stats[1:]])}
