@@ -10,8 +10,11 @@ lockstep: plant steps per second of plant, explorer, learner and recorder togeth
 and the learner store's bytes per transition (``transitions.bin``).
 realtime: the latency from publishing a state to its action's arrival at the plant (p50, p99)
 and the control period's jitter while the learner is kept busy (n1, n_inf so large the internal
-loop never catches up), all read from the recording. ``--hogs N`` runs N CPU-burning
-processes (busy loops at the default priority) beside the run for its whole length.
+loop never catches up; ``--learner profile``: at the profile's own intensity), all read from
+the recording, with the deadline misses and the exchanges outside the canaries' stalls
+(tools/hoststeal.py). ``--hogs N`` runs N CPU-burning processes (busy loops at the default
+priority) beside the run for its whole length. ``--link`` (both modes): the mesh's transport,
+as ``benchmarks.bus --link``.
 intensity: the learner's achieved intensity in realtime (cart-pole IRAWC at its profile's
 0.1 s period, per sample, ``--trials`` trials) on the torch and the numba backend in turn:
 sample updates done / owed per control step (Table 7.2 step 4's min(n1 #D, n_inf)), read from
