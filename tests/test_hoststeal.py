@@ -23,6 +23,19 @@ def test_a_window_overlaps_a_stall_when_they_share_a_moment():
     assert overlaps(np.zeros((0, 2)), lo, hi).tolist() == [False] * len(lo)
 
 
+def test_the_time_withheld_in_a_window_sums_the_stalls_clipped_to_it_over_the_cpus():
+    sampler = StallSampler()
+    sampler.stalls = np.array([[1.0, 2.0], [1.5, 5.0], [7.0, 7.5]])  # two CPUs' stalls
+    lo = np.array([0.0, 1.5, 4.0, 5.1, 6.0])
+    hi = np.array([0.9, 2.0, 8.0, 6.9, 7.2])
+    # before all; both CPUs' halves (0.5 + 0.5); the second's tail and all the third
+    # (1.0 + 0.5); between; the third's head
+    want = [0.0, 1.0, 1.5, 0.0, 0.2]
+    assert sampler.withheld_in(lo, hi) == pytest.approx(want)
+    sampler.stalls = np.zeros((0, 2))
+    assert sampler.withheld_in(lo, hi).tolist() == [0.0] * len(lo)
+
+
 def test_a_canary_stopped_for_50_ms_reports_a_stall_covering_them():
     canaries = StallSampler()
     if not canaries.start():

@@ -136,6 +136,16 @@ class StallSampler:
         if stalls:
             self.stalls = np.array(sorted(stalls), dtype=float)
 
+    def withheld_in(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """For each window ``[lo[i], hi[i]]`` (wall clock), the seconds the canaries saw
+        withheld in it, summed over the CPUs (two CPUs withheld for 10 ms count 20 ms)."""
+        lo = np.asarray(lo, dtype=float)[:, None]
+        hi = np.asarray(hi, dtype=float)[:, None]
+        if len(self.stalls) == 0:
+            return np.zeros(len(lo))
+        inside = np.minimum(self.stalls[:, 1], hi) - np.maximum(self.stalls[:, 0], lo)
+        return np.clip(inside, 0.0, None).sum(axis=1)
+
     def stalled_ms(self) -> float:
         """Milliseconds withheld in all, summed over the CPUs."""
         return float((self.stalls[:, 1] - self.stalls[:, 0]).sum() * 1e3)
