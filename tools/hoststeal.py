@@ -105,6 +105,7 @@ class StallSampler:
         self.cpus = sorted(os.sched_getaffinity(0))
         self.procs: list[subprocess.Popen] = []
         self.stalls = np.zeros((0, 2))  # (start, end) wall time, every CPU's, by start
+        self.by_cpu: dict[int, np.ndarray] = {}  # the same, each CPU's own
         self.wakes = 0
         self.error: str | None = None
 
@@ -131,6 +132,8 @@ class StallSampler:
             for line in out.splitlines():
                 rec = json.loads(line)
                 stalls += rec.get("stalls", [])
+                if "cpu" in rec:
+                    self.by_cpu[rec["cpu"]] = np.array(rec["stalls"], dtype=float).reshape(-1, 2)
                 self.wakes += rec.get("wakes", 0)
         self.procs = []
         if stalls:
