@@ -23,20 +23,22 @@ import tempfile
 import numpy as np
 
 from irl.services.launcher import launch
+from irl.services.process import control_cpu
 from irl.services.recordings import iter_messages
 from irl.tools.hoststeal import StallSampler, StealSampler
 from irl.tools.profiles import CLEAR, build_config
 from tests.conftest import free_port_block
 
 
-def run(seconds: float, sched: str, spin: float) -> dict[str, float]:
+def run(seconds: float, sched: str, spin: float,
+        pin: int | str | None = "auto") -> dict[str, float]:
     """One run at 10 ms; prints its figures and returns the calm misses and calm states."""
     cfg = build_config("cartpole-irawc", {
         "run_id": "bench-10ms", "recordings_dir": tempfile.mkdtemp(), "clock": "realtime",
         "plant.params": {"dt": 0.01}, "stop.duration_s": seconds, "stop.trials": CLEAR,
         "stop.average": CLEAR, "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000,
         "zenoh.base_port": free_port_block(), "control_sched": sched,
-        "deadline_spin_ms": spin})
+        "deadline_spin_ms": spin, "control_cpu": pin})
     canaries, steal = StallSampler(), StealSampler()
     watched = canaries.start()
     steal.start()
@@ -50,7 +52,9 @@ def run(seconds: float, sched: str, spin: float) -> dict[str, float]:
     t = np.array([s.wall_time for s in st])
     dev = np.abs(np.diff(t) * 1e3 - 10.0)
     lat = np.array([s.action_latency for s in st if s.action_latency is not None]) * 1e3
-    print(f"[{sched}] {len(st)} states over {t[-1] - t[0]:.1f} s; deadline misses "
+    pinned = f"pinned to CPU {control_cpu(pin)}" if pin is not None else "not pinned"
+    print(f"[{sched}, {pinned}] "
+          f"{len(st)} states over {t[-1] - t[0]:.1f} s; deadline misses "
           f"{st[-1].deadline_misses}")
     print(f"  |period - 10 ms|: p50 {np.median(dev):.3f} p99 {np.percentile(dev, 99):.3f} "
           f"max {dev.max():.3f} ms")
@@ -87,11 +91,18 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=1, help="runs (alternating nice, fifo)")
     ap.add_argument("--spin", type=float, default=0.0, metavar="MS",
                     help="the plant spins the last MS before a deadline (deadline_spin_ms)")
+    ap.add_argument("--pin", nargs="+", default=["auto"], metavar="CPU",
+                    help="control_cpu: the CPU the plant and the explorer are pinned to; "
+                    "'none': not pinned; 'auto' (the default): the lowest; several: each in "
+                    "turn")
     a = ap.parse_args()
+    pins = [None if c == "none" else c if c == "auto" else int(c) for c in a.pin]
     out: dict[str, list[dict[str, float]]] = {}
     for _rep in range(a.reps):
         for sched in [a.sched] if a.sched else ["nice", "fifo"]:  # in turn: an A/B
-            out.setdefault(sched, []).append(run(a.seconds, sched, a.spin))
+            for pin in pins:
+                out.setdefault(f"{sched}, pin {pin}", []).append(run(a.seconds, sched, a.spin,
+                                                                     pin))
     for sched, rows in out.items():
         m, c = sum(r["calm_misses"] for r in rows), sum(r["calm"] for r in rows)
         p99 = " ".join(f"{r['p99']:.2f}" for r in rows)

@@ -40,6 +40,7 @@ import numpy as np
 from benchmarks.bus import link_overrides
 from irl.core.config import LiveConfig
 from irl.services.launcher import launch
+from irl.services.process import control_cpu
 from irl.services.recordings import iter_messages
 from irl.services.store import TRANSITIONS, store_dir_of
 from irl.services.transition_log import read_log
@@ -77,7 +78,8 @@ def lockstep(trials: int, links: tuple[str, ...] = ("tcp",), reps: int = 1) -> N
 def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
                   spin_ms: float = 0.0, live: LiveConfig | None = None,
                   watched: bool = True, warm_ms: float = 0.0, prewarm_ms: float = 0.0,
-                  resume: str | None = None, link: str = "tcp", learner: str = "busy") -> dict:
+                  resume: str | None = None, link: str = "tcp", learner: str = "busy",
+                  pin: int | str | None = "auto") -> dict:
     tmp = tempfile.mkdtemp()
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
     cfg = build_config("cartpole-irawc", {
@@ -88,7 +90,7 @@ def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = 
         **({"algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000} if learner == "busy" else {}),
         "zenoh.base_port": free_port_block(), "zenoh.control_qos": qos, "control_sched": sched,
         "deadline_spin_ms": spin_ms, "warm_wait_ms": warm_ms, "prewarm_ms": prewarm_ms,
-        "persist.resume": resume, **link_overrides(link),
+        "persist.resume": resume, "control_cpu": pin, **link_overrides(link),
         **({} if live is None else {"live": live.model_dump()})})
     # The watching user is a process of its own, as a Foxglove app or a browser would be.
     watcher = _WatcherProcess(live) if live is not None and watched else None
@@ -145,24 +147,28 @@ def _calm_line(lat: np.ndarray, calm: np.ndarray, over: float = 2.0,
 def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice",
              spin_ms: float = 0.0, warms: tuple[float, ...] = (0.0,), reps: int = 1,
              prewarms: tuple[float, ...] = (0.0,), resumes: tuple[str | None, ...] = (None,),
-             links: tuple[str, ...] = ("tcp",), learner: str = "busy") -> None:
+             links: tuple[str, ...] = ("tcp",), learner: str = "busy",
+             pins: tuple[int | str | None, ...] = ("auto",)) -> None:
     """One realtime run per setting (each warm wait with each prewarm, each fresh or resumed
-    from a recording: its learner starts with that database, each over each mesh link),
+    from a recording: its learner starts with that database, each over each mesh link, the
+    control processes pinned to each CPU or not),
     ``reps`` times in turn (so that the host's minutes weigh on each alike); with several
     settings, their pooled figures at the end."""
-    settings = [(w, p, z, k) for w in warms for p in prewarms for z in resumes for k in links]
-    pooled: dict[tuple[float, float, str | None, str], list[dict]] = {s: [] for s in settings}
+    settings = [(w, p, z, k, c) for w in warms for p in prewarms for z in resumes
+                for k in links for c in pins]
+    pooled: dict[tuple, list[dict]] = {s: [] for s in settings}
     for _ in range(reps):
-        for w, p, z, k in settings:
+        for w, p, z, k, c in settings:
             r = _realtime_run(seconds, hogs, qos, sched, spin_ms, warm_ms=w, prewarm_ms=p,
-                              resume=z, link=k, learner=learner)
-            pooled[w, p, z, k].append(r)
+                              resume=z, link=k, learner=learner, pin=c)
+            pooled[w, p, z, k, c].append(r)
             dev, lat, load = r["dev"], r["lat"], r["load"]
             print(f"{r['states']} states over {r['span']:.1f} s; deadline misses {r['misses']} "
                   f"({r['calm_misses']} outside the host's stalls); "
                   f"faults {r['faults']}; {hogs} CPU hogs; control QoS {'on' if qos else 'off'}, "
                   f"{sched}, spin {spin_ms:g} ms, warm wait {w:g} ms, prewarm {p:g} ms, "
-                  f"{'resumed from ' + z if z else 'fresh'}, {k} links, learner {learner}; "
+                  f"{'resumed from ' + z if z else 'fresh'}, {k} links, learner {learner}, "
+                  f"{'pinned to CPU ' + str(control_cpu(c)) if c is not None else 'not pinned'}; "
                   f"load average at the end {load[0]:.1f} {load[1]:.1f}")
             print(f"  period: |period - 100 ms| p50 {np.median(dev):.3f} "
                   f"p99 {np.percentile(dev, 99):.3f} max {dev.max():.3f} ms")
@@ -170,20 +176,26 @@ def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice
                   f"{np.percentile(lat, 99):.2f} ms, max {lat.max():.2f} ms")
             print(_calm_line(lat, r["calm"], by=r["calm_by"]), flush=True)
     if len(settings) > 1 or reps > 1:
-        print("| warm wait | prewarm | database | link | runs | states | misses | latency p50 | "
-              "p99 | max | jitter p99 | calm | calm p50 | calm p99 |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-        for (w, p, z, k), rs in pooled.items():
+        print("| warm wait | prewarm | database | link | pinned | runs | states | misses | "
+              "latency p50 | p99 | max | jitter p99 | calm | calm p50 | calm p99 |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for (w, p, z, k, c), rs in pooled.items():
             lat = np.concatenate([r["lat"] for r in rs])
             dev = np.concatenate([r["dev"] for r in rs])
             calm = np.concatenate([r["calm"] for r in rs])
-            print(f"| {w:g} ms | {p:g} ms | {'resumed' if z else 'fresh'} | {k} | {len(rs)} | "
+            print(f"| {w:g} ms | {p:g} ms | {'resumed' if z else 'fresh'} | {k} | "
+                  f"{'CPU ' + str(control_cpu(c)) if c is not None else 'no'} | {len(rs)} | "
                   f"{sum(r['states'] for r in rs)} | "
                   f"{sum(r['misses'] for r in rs)} | {np.median(lat):.2f} ms | "
                   f"{np.percentile(lat, 99):.2f} ms | {lat.max():.2f} ms | "
                   f"{np.percentile(dev, 99):.3f} ms | {calm.mean():.0%} | "
                   + (f"{np.median(lat[calm]):.2f} ms | {np.percentile(lat[calm], 99):.2f} ms |"
                      if calm.any() else "— | — |"))
+
+
+def _pin(arg: str) -> int | str | None:
+    """A ``--pin`` argument as a ``control_cpu`` setting."""
+    return None if arg == "none" else arg if arg == "auto" else int(arg)
 
 
 class _Watcher:
@@ -365,6 +377,10 @@ def main() -> None:
                     help="lockstep, realtime: the mesh's transport (benchmarks.bus --link); "
                     "several: a run of each in turn, --reps rounds")
     ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--pin", nargs="+", default=["auto"], metavar="CPU",
+                    help="realtime: control_cpu, the CPU the plant and the explorer are pinned "
+                    "to; 'none': not pinned; 'auto' (the default): the lowest; several: a run "
+                    "of each in turn")
     ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside the run")
     ap.add_argument("--learner", choices=["busy", "profile"], default="busy",
                     help="realtime: the learner kept busy (default) or at the profile's "
@@ -398,7 +414,8 @@ def main() -> None:
     else:
         realtime(a.seconds, a.hogs, not a.no_qos, a.sched, a.spin, tuple(a.warm), a.reps or 1,
                  tuple(a.prewarm), tuple(None if z in (None, "none") else z for z in a.resume),
-                 tuple(a.link), a.learner)
+                 tuple(a.link), a.learner,
+                 tuple(_pin(c) for c in a.pin))
 
 
 if __name__ == "__main__":

@@ -46,7 +46,7 @@ def run(cfg: RunConfig) -> None:
     log = setup_logging("explorer")
     stop = StopFlag()
     if cfg.clock == "realtime":
-        raise_priority(log, fifo=cfg.control_sched == "fifo")
+        raise_priority(log, fifo=cfg.control_sched == "fifo", cpu=cfg.control_cpu)
     import torch
 
     torch.set_num_threads(1)  # as the learner and core.runner: identical arithmetic

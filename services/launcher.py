@@ -41,7 +41,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from irl.core.config import RunConfig
+from irl.core.config import ConfigError, RunConfig
 from irl.core.metrics import step_weighted_curve
 from irl.messages import (
     PROCESSES,
@@ -53,7 +53,7 @@ from irl.messages import (
     alive_key,
 )
 from irl.services.bus import Bus, Liveness, check_zenoh_configs, zenoh_config_source
-from irl.services.process import RESTARTS_ENV, STACKS_SIGNAL
+from irl.services.process import RESTARTS_ENV, STACKS_SIGNAL, control_cpu
 from irl.services.recorder import recording_path
 
 ORDER = SERVICES  # start order: recorder first, so that nothing goes unrecorded
@@ -294,6 +294,12 @@ def launch(cfg: RunConfig, *, quiet: bool = False, external_plant: bool = False,
     # A missing or bad Zenoh config file stops us before any process; an external plant's
     # Zenoh config is its own business.
     check_zenoh_configs(cfg, [p for p in PROCESSES if not (external_plant and p == "plant")])
+    if cfg.clock == "realtime":  # the CPU the control processes are pinned to, recorded
+        cfg = cfg.model_copy(update={"control_cpu": control_cpu(cfg.control_cpu)})
+        if cfg.control_cpu is not None and cfg.control_cpu not in (
+                cpus := os.sched_getaffinity(0)):
+            raise ConfigError(f"control_cpu {cfg.control_cpu}: not a CPU this run may use "
+                              f"({', '.join(map(str, sorted(cpus)))})")
     if cfg.live.enabled:
         from irl.services.live import check_ports
 

@@ -48,7 +48,7 @@ def run(cfg: RunConfig) -> None:
     log = setup_logging("plant")
     stop = StopFlag()
     if cfg.clock == "realtime":
-        raise_priority(log, fifo=cfg.control_sched == "fifo")
+        raise_priority(log, fifo=cfg.control_sched == "fifo", cpu=cfg.control_cpu)
     bus = Bus(cfg, "plant")
     actions = bus.subscribe("explorer/action")
     live = bus.watch_alive()

@@ -73,12 +73,26 @@ class StopFlag:
         return True
 
 
-def raise_priority(log: logging.Logger, increment: int = -10, *, fifo: bool = False) -> None:
+def control_cpu(setting: int | str | None) -> int | None:
+    """The CPU ``control_cpu`` names: 'auto' is the lowest this process may use."""
+    if setting == "auto":
+        return min(os.sched_getaffinity(0))
+    return None if setting is None else int(setting)
+
+
+def raise_priority(log: logging.Logger, increment: int = -10, *, fifo: bool = False,
+                   cpu: int | str | None = None) -> None:
     """Realtime control processes ask for a higher CPU priority: ``nice`` ``increment``, or
-    with ``fifo`` the real-time policy SCHED_FIFO at priority ``-increment`` (before the Zenoh
-    session, so its threads inherit it; the kernel's RT throttling keeps 5 % of a core for
-    everyone else). Without the right to (not root, no CAP_SYS_NICE) they say so and run at
-    the normal priority."""
+    with ``fifo`` the real-time policy SCHED_FIFO at priority ``-increment``, and with ``cpu``
+    (a ``control_cpu`` setting) to run on that CPU alone, all before the Zenoh session, so that
+    its threads inherit them (the kernel's RT throttling keeps 5 % of a core for everyone
+    else). Without the right to (not root, no CAP_SYS_NICE) they say so and run at the normal
+    priority."""
+    if (cpu := control_cpu(cpu)) is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+        except OSError as e:  # the launcher checks the CPU; an external plant's host may not
+            log.warning("could not pin to CPU %d (%s): not pinned", cpu, e.strerror or e)
     try:
         if fifo:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(-increment))

@@ -129,6 +129,27 @@ def test_a_recording_before_version_5_supervised_what_it_could_and_reads_as_toda
     assert RunConfig.from_recorded(old).supervise.processes == ["explorer", "learner"]
 
 
+def test_a_realtime_recording_before_version_7_ran_unpinned():
+    """``control_cpu`` came in config_version 7, 'auto' by default: an older realtime
+    recording's control processes were not pinned, and say so; a lockstep run never pins, so
+    an older lockstep recording reads as today's config."""
+    from irl.core.config import RunConfig
+
+    today = build_config("cartpole-irawc")
+    assert today.control_cpu == "auto"
+    old = today.model_dump(mode="json")
+    old["config_version"] = 6
+    del old["control_cpu"]
+    assert RunConfig.from_recorded(old) == today
+    old["clock"] = "realtime"
+    assert RunConfig.from_recorded(old).control_cpu is None
+    old["config_version"] = 7
+    assert RunConfig.from_recorded(old).control_cpu == "auto"
+    for unpinned in ("none", "off"):  # --set speaks TOML, which has no null
+        assert build_config("cartpole-irawc", {"control_cpu": unpinned}).control_cpu is None
+    assert build_config("cartpole-irawc", {"control_cpu": 1}).control_cpu == 1
+
+
 def test_a_lockstep_recording_before_version_6_reads_control_sched_as_today():
     """control_sched's default became FIFO in config_version 6. A lockstep run never reads it,
     so an older lockstep recording's nice is today's default (a sweep's finished run is still

@@ -111,3 +111,35 @@ def test_a_stop_signal_in_the_middle_of_a_wait_stops_the_loop() -> None:
     except subprocess.TimeoutExpired:
         raise AssertionError("the loop did not stop within 20 s of SIGTERM") from None
     assert p.returncode == 0 and "stopped" in p.stdout, p.stderr
+
+
+def test_a_pinned_control_process_and_the_threads_it_starts_run_on_that_cpu_alone() -> None:
+    """``control_cpu`` through ``raise_priority``, in a process of its own (it would pin the
+    test's): 'auto' is the lowest CPU allowed, and a thread started after it, as Zenoh's are,
+    inherits the pin."""
+    code = ("import logging, os, threading\n"
+            "from irl.services.process import raise_priority\n"
+            "raise_priority(logging.getLogger(), 0, cpu='auto')\n"
+            "seen = []\n"
+            "t = threading.Thread(target=lambda: seen.append(\n"
+            "    sorted(os.sched_getaffinity(threading.get_native_id()))))\n"
+            "t.start(); t.join()\n"
+            "print(sorted(os.sched_getaffinity(0)), seen[0])\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split("]")
+    lowest = min(__import__("os").sched_getaffinity(0))
+    assert out[0] + "]" == f"[{lowest}]" and out[1].strip() + "]" == f"[{lowest}]"
+
+
+def test_a_cpu_the_machine_lacks_is_one_line_before_any_process_starts(tmp_path) -> None:
+    import os
+
+    cpu = max(os.sched_getaffinity(0)) + 1
+    r = subprocess.run([sys.executable, "-m", "irl.tools", "launch", "--clock", "realtime",
+                        "--set", f"control_cpu={cpu}", "--recordings", str(tmp_path),
+                        "--trials", "1"], capture_output=True, text=True, timeout=60)
+    cpus = ", ".join(map(str, sorted(os.sched_getaffinity(0))))
+    assert r.returncode == 2  # a config error, as argparse exits
+    assert r.stderr.strip() == (f"irl: error: control_cpu {cpu}: not a CPU this run may use "
+                                f"({cpus})")
+    assert not list(tmp_path.glob("*.mcap"))  # nothing was started
