@@ -230,10 +230,15 @@ def test_a_10_ms_period_holds_with_the_learner_busy(tmp_path, figures):
     host's stalls around it (``_run_at_10_ms``): the 0.5 % of misses allowed is of the *calm*
     states and counts only the misses among them; none of them may be a control fault, and
     jitter and latency are taken there too. The host leaves some runs few calm states: then up
-    to two more runs add theirs, and if 300 are still not reached the test skips, saying how
-    many were not calm."""
-    runs = []
-    while len(runs) < 3 and sum(r["calm"].sum() for r in runs) < 300:
+    to two more runs add theirs (none when, at the calmest run's rate, they could not make up
+    the rest), and if 300 are still not reached the test skips, saying how many were not
+    calm."""
+    runs: list[dict[str, np.ndarray]] = []
+    while len(runs) < 3 and (calm_n := sum(r["calm"].sum() for r in runs)) < 300:
+        # No more runs when the rest, each as calm as the calmest so far, could not reach 300:
+        # in a heavy hour the first run tells (CI's time is short).
+        if runs and calm_n + (3 - len(runs)) * max(r["calm"].sum() for r in runs) < 300:
+            break
         runs.append(_run_at_10_ms(tmp_path, f"rt10-{len(runs)}"))
     r = {k: np.concatenate([run[k] for run in runs]) for k in runs[0]}
     missed, calm, fault, steal_calm = r["missed"], r["calm"], r["fault"], r["steal_calm"]
