@@ -35,23 +35,6 @@ import numpy as np
 
 from irl.tools.hoststeal import StallSampler
 
-# The receiver's whole program, run as ``python -c``: its class, then for every byte read the
-# wall time it woke at and the CPU it woke on, 12 bytes back.
-_RECEIVER = r"""
-import ctypes, os, struct, sys
-rd, wr, sched, pin = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], int(sys.argv[4])
-if pin >= 0:
-    os.sched_setaffinity(0, {pin})
-if sched == "fifo":
-    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-else:
-    os.nice(-10)
-getcpu = ctypes.CDLL(None).sched_getcpu
-import time
-while os.read(rd, 1):
-    os.write(wr, struct.pack("<di", time.time(), getcpu()))
-"""
-
 
 def _set_sched(sched: str, pin: int) -> None:
     if pin >= 0:
@@ -60,6 +43,15 @@ def _set_sched(sched: str, pin: int) -> None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
     else:
         os.nice(-10)
+
+
+def _receive(rd: int, wr: int, sched: str, pin: int) -> None:
+    """The receiver: for every byte read, the wall time it woke at and the CPU it woke on,
+    12 bytes back."""
+    _set_sched(sched, pin)
+    getcpu = ctypes.CDLL(None).sched_getcpu
+    while os.read(rd, 1):
+        os.write(wr, struct.pack("<di", time.time(), getcpu()))
 
 
 def _run(sched: str, seconds: float, period_ms: float, pin: int) -> dict[str, np.ndarray]:
@@ -80,9 +72,8 @@ def _child(sched: str, seconds: float, period: float, pin: int) -> None:
     """The sender: it and its receiver under ``sched``; writes the hops as binary rows."""
     to_rx, from_tx = os.pipe()
     from_rx, to_tx = os.pipe()
-    rx = subprocess.Popen([sys.executable, "-c", _RECEIVER, str(to_rx), str(to_tx), sched,
-                           str(pin)],
-                          pass_fds=(to_rx, to_tx))
+    rx = subprocess.Popen([sys.executable, "-m", "benchmarks.handoff", "--receiver",
+                           str(to_rx), str(to_tx), sched, str(pin)], pass_fds=(to_rx, to_tx))
     _set_sched(sched, pin)
     rows = bytearray()
     t0 = time.monotonic() + 0.5
@@ -118,7 +109,12 @@ def main() -> None:
     ap.add_argument("--pin", type=int, default=-1,
                     help="pin the sender and the receiver to this CPU (default: not pinned)")
     ap.add_argument("--child", choices=["fifo", "nice"], help=argparse.SUPPRESS)
+    ap.add_argument("--receiver", nargs=4, help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.receiver:
+        rd, wr, sched, pin = a.receiver
+        _receive(int(rd), int(wr), sched, int(pin))
+        return
     if a.child:
         _child(a.child, a.seconds, a.period / 1e3, a.pin)
         return
