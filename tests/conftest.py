@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import socket
@@ -65,17 +66,26 @@ _LOCKS = Path(tempfile.gettempdir()) / f"irl-tests-{os.getuid()}"
 @pytest.fixture(autouse=True)
 def _wall_clock_tests_run_alone(request):
     """Under pytest-xdist (the README runs ``-n 2``), a ``realtime`` test runs with no other
-    test beside it, so its deadlines meet an otherwise idle machine as in a serial run.
+    test beside it, so its deadlines meet an otherwise idle machine as in a serial run
+    (``beside_the_others``)."""
+    with beside_the_others(alone=request.node.get_closest_marker("realtime") is not None):
+        yield
 
-    A readers-writer lock over two files: every test holds ``main`` shared, a realtime test
+
+@contextlib.contextmanager
+def beside_the_others(alone: bool):
+    """A readers-writer lock over two files: every test holds ``main`` shared, a realtime test
     holds it exclusive. A realtime test first takes ``gate`` exclusive, which every other test
     must pass (shared, at once released) to start, so the other worker cannot keep ``main``
     busy test after test while the realtime one waits. flock locks go with their process: a
-    killed worker leaves none behind. Without xdist it costs two uncontended flocks."""
+    killed worker leaves none behind. Without xdist it costs nothing.
+
+    A fixture wider than a test that runs the wall clock itself (tests/test_netns.py's run)
+    takes it shared around that run: the autouse lock comes after such fixtures, and without
+    this a realtime test on the other worker ran beside it (both missed deadlines)."""
     if "PYTEST_XDIST_WORKER" not in os.environ:
         yield
         return
-    alone = request.node.get_closest_marker("realtime") is not None
     kind = fcntl.LOCK_EX if alone else fcntl.LOCK_SH
     _LOCKS.mkdir(exist_ok=True)
     with open(_LOCKS / "gate", "a") as gate, open(_LOCKS / "main", "a") as main:

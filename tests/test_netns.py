@@ -30,7 +30,8 @@ from irl.services.process import is_stepping
 from irl.services.recordings import iter_messages
 from irl.services.store import TRANSITIONS, read_transitions, store_dir_of
 from tests import netns
-from tests.conftest import free_port_block
+from tests.conftest import beside_the_others, free_port_block
+from tests.hoststalls import HostWatch, host_or_ours
 from tests.test_deploy import CERTS_IN_FILES, deploy_copy, make_certs
 
 WHY_NOT = netns.available()
@@ -62,7 +63,14 @@ def _inject(net: netns.TwoHosts, relay: netns.Relay, f: Fault, on: bool) -> None
 
 @pytest.fixture(scope="module")
 def split_run(tmp_path_factory):
-    """One realtime cart-pole IRAWC run split over the two namespaces, faults on schedule."""
+    """One realtime cart-pole IRAWC run split over the two namespaces, faults on schedule;
+    no realtime test runs beside it (conftest ``beside_the_others``: held shared, as any
+    test's, since its own tests, which come after, take it exclusive)."""
+    with beside_the_others(alone=False):
+        return _split_run(tmp_path_factory)
+
+
+def _split_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("netns")
     port = free_port_block(1)
     root = tmp / "checkout"
@@ -92,6 +100,7 @@ def split_run(tmp_path_factory):
                            ("plant", net.a)):
             procs[name] = start(host, ["service", name, *run], name)
         times: dict[str, tuple[float, float]] = {}
+        watch = HostWatch().start()  # the host's stalls, told from the faults' effects
         try:
             plant_log = tmp / "plant.log"
             deadline = time.monotonic() + 120
@@ -109,6 +118,7 @@ def split_run(tmp_path_factory):
                 times[f.name] = (start_t, time.time())
             time.sleep(max(0.0, t0 + END_S + CATCH_UP_S - time.time()))
         finally:
+            watch.stop()
             for name in ("plant", "explorer", "learner", "recorder", "router"):
                 procs[name].terminate()
                 try:
@@ -120,11 +130,11 @@ def split_run(tmp_path_factory):
             for f in logs.values():
                 f.close()
     codes = {n: p.returncode for n, p in procs.items()}
-    return tmp, root / "rec" / "split1.mcap", t0, times, codes, relay
+    return tmp, root / "rec" / "split1.mcap", t0, times, codes, relay, watch
 
 
 def test_the_split_runs_through_every_fault_and_stops_cleanly(split_run):
-    tmp, rec, _t0, _times, codes, relay = split_run
+    tmp, rec, _t0, _times, codes, relay, _watch = split_run
     logs = {n: (tmp / f"{n}.log").read_text() for n in codes}
     assert codes == {n: 0 for n in codes}, {n: logs[n][-2000:] for n in codes}
     assert relay.chunks > 0 and relay.lost > 0  # the loss fault held some chunks back
@@ -134,7 +144,7 @@ def test_the_split_runs_through_every_fault_and_stops_cleanly(split_run):
 def test_control_on_host_a_does_not_depend_on_host_b(split_run, figures):
     """Per fault: deadlines missed on host A, the explorer's weights age, the catch-up, and
     transitions lost from the learner's database; printed as the docs' table."""
-    tmp, rec, _t0, times, _codes, _relay = split_run
+    tmp, rec, _t0, times, _codes, _relay, watch = split_run
     msgs: dict[str, list] = {}
     for topic, m in iter_messages(rec):
         msgs.setdefault(topic, []).append(m)
@@ -173,7 +183,12 @@ def test_control_on_host_a_does_not_depend_on_host_b(split_run, figures):
         line = next(ln for ln in (tmp / f"{who}.log").read_text().splitlines() if what in ln)
         table.append(f"{who} {line.split(what, 1)[1]}")
     figures("\n".join(table))
-    assert misses == 0, plant_log[-1500:]
+    # Control must not depend on host B: no miss of ours. A miss the host's stalls explain
+    # (tests/hoststalls.py) is the host's; a miss in a state host B did not record cannot be
+    # set against them, so every miss must be in the recording.
+    ours = host_or_ours(states, watch, figures, skip=False)
+    assert sum(s.action_missed for s in states) == misses, plant_log[-1500:]
+    assert not ours.any(), plant_log[-1500:]
     assert sent - len(stored) == 0, f"{sent - len(stored)} transitions never reached the learner"
     assert all(r[1] == 0 and r[4] == 0 for r in rows), rows
     # The recorder asked the explorer too: the file has every transition the learner learned.

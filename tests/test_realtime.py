@@ -7,9 +7,9 @@ import pytest
 
 from irl.services.launcher import launch
 from irl.services.recordings import iter_messages
-from irl.tools.hoststeal import StallSampler, StealSampler
 from irl.tools.profiles import CLEAR
 from tests.conftest import launch_config
+from tests.hoststalls import HostWatch, host_or_ours
 
 
 def _busy_learner_run(tmp_path, run_id: str, seconds: float, **extra):
@@ -31,67 +31,11 @@ def _states_and_stats(cfg):
     return states, stats
 
 
-# At 0.1 s an action has 98 ms (``action_guard_ms`` 2) and comes in 1-5 ms when the CPUs are
-# ours: a miss needs some 95 ms of delay, which nothing of ours takes (the plant and the
-# explorer run under SCHED_FIFO above the busy learner). The host can: it withholds a vCPU for
-# tens of milliseconds at a time, and a woken SCHED_FIFO task waits for the vCPU it last ran on
-# (the kernel pulls a real-time task to another CPU only when that one has two), so each of the
-# exchange's hops may wait out a stall. So a miss is the host's only when the canaries saw it
-# withhold, summed over the CPUs, most of that slack, HOST_STALL_S, from 20 ms before the state
-# the action answered to 10 ms after its deadline. A window commonly holds some: a heavy hour
-# withholds 30-45 ms of every 130 (p50) and up to 165 ms, with no miss.
-HOST_STALL_S = 0.08
-
-
-class _Watched:
-    """The host's stalls beside a realtime run (tools/hoststeal.py): the canaries where
-    SCHED_FIFO is allowed, else the steal ticks."""
-
-    def __enter__(self) -> _Watched:
-        self.canaries, self.steal = StallSampler(), StealSampler()
-        self.by_canaries = self.canaries.start()
-        self.steal.start()
-        return self
-
-    def __exit__(self, *_exc) -> None:
-        self.steal.stop()
-        if self.by_canaries:
-            self.canaries.stop()
-
-    def withheld_before(self, t: np.ndarray) -> np.ndarray:
-        """For states at ``t``: the CPU time withheld while the action due by each was owed
-        (from 20 ms before the state before it to 10 ms after it), in seconds."""
-        if self.by_canaries:
-            return self.canaries.withheld_in(t - 0.12, t + 0.01)
-        return self.steal.stolen_around(t - 0.055, 0.065) / 1e3
-
-
-def _host_or_ours(states, watched: _Watched, figures) -> np.ndarray:
-    """The deadline misses that were ours (a mask over ``states``), the rest set against the
-    host's stalls (``HOST_STALL_S``); the figures line says which were which. Skips when the
-    host withheld that much around more than half the states: then ours cannot be told."""
-    t = np.array([s.wall_time for s in states])
-    missed = np.array([s.action_missed for s in states])
-    withheld = watched.withheld_before(t)
-    host = withheld >= HOST_STALL_S
-    by = "the canaries" if watched.by_canaries else "the steal ticks"
-    line = (f"{missed.sum()} deadline misses, {(missed & ~host).sum()} of them outside the "
-            f"host's stalls (by {by}: {host.sum()} of {len(t)} states had {1e3 * HOST_STALL_S:.0f}"
-            f" ms or more withheld before them; withheld p50 {1e3 * np.median(withheld):.1f} ms,"
-            f" max {1e3 * withheld.max():.1f} ms; at the misses "
-            f"{np.round(1e3 * withheld[missed], 1).tolist()} ms)")
-    figures(line)
-    if host.mean() > 0.5:
-        pytest.skip(f"the host withheld the CPUs around {host.mean():.0%} of the states, ours "
-                    f"cannot be told from its: {line}")
-    return missed & ~host
-
-
 @pytest.mark.realtime
 def test_realtime_period_holds_with_the_learner_busy(tmp_path, figures):
     """Tolerances for a busy 2-core machine; a miss in the host's stalls is the host's
-    (``HOST_STALL_S``), the rest must be none."""
-    with _Watched() as watched:
+    (``tests/hoststalls.py``), the rest must be none."""
+    with HostWatch() as watched:
         states, stats = _busy_learner_run(tmp_path, "rt1", 20.0)
     t = np.array([s.wall_time for s in states])
     # Periods, not states: after a control fault the plant comes back on the grid at the first
@@ -106,7 +50,7 @@ def test_realtime_period_holds_with_the_learner_busy(tmp_path, figures):
             f"learner updates/step median {np.median(upd):.0f}")
     assert len(states) >= 190  # ~20 s at 10 Hz
     assert abs((t[-1] - t[0]) / (periods[-1] - periods[0]) - 0.1) < 1e-3  # no drift
-    ours = _host_or_ours(states, watched, figures)
+    ours = host_or_ours(states, watched, figures)
     assert not ours.any()
     assert np.median(upd) >= 100  # the learner really was busy learning meanwhile
 
@@ -196,7 +140,7 @@ def _run_at_10_ms(tmp_path, run_id: str) -> dict[str, np.ndarray]:
     right to SCHED_FIFO, when no clock tick of steal was counted within 30 ms of it (coarser:
     a burst of a few milliseconds may not show). ``steal_calm`` is the second criterion
     always, to print beside the first."""
-    with _Watched() as w:
+    with HostWatch() as w:
         states, stats = _busy_learner_run(tmp_path, run_id, 8.0, **{
             "plant.params": {"dt": 0.01}, "control_sched": "fifo"})
     canaries, steal, watched = w.canaries, w.steal, w.by_canaries
@@ -275,7 +219,7 @@ def test_realtime_learning_gets_its_whole_intensity(tmp_path, figures):
     cfg = launch_config(tmp_path, "rt-learn", **{
         "clock": "realtime", "stop.duration_s": 25.0, "stop.trials": CLEAR,
         "stop.average": CLEAR, "algorithm.n1": 10.0})
-    with _Watched() as watched:
+    with HostWatch() as watched:
         res = launch(cfg, quiet=True)
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     msgs: dict[str, list] = {}
@@ -291,7 +235,7 @@ def test_realtime_learning_gets_its_whole_intensity(tmp_path, figures):
             f"{np.percentile(ratio, 5):.3f}, over {len(full)} steps owing {cfg.algorithm.n_inf}"
             f" {np.mean([m.updates for m in full]):.0f} done on average; {versions} weights "
             f"versions acted on in {len(actions)} actions")
-    ours = _host_or_ours(states, watched, figures)
+    ours = host_or_ours(states, watched, figures)
     assert not ours.any() and not any(s.fault for s in states)
     assert len(full) >= 100  # from step 100 on (of 250) the full intensity is owed
     # Achieved intensity: the owed updates done before the next transition came. Quiet, every
