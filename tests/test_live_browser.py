@@ -507,7 +507,7 @@ def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
 
 
 def _like_draw_py(plant: np.ndarray, ref: np.ndarray, colours: dict[str, tuple[int, int, int]],
-                  names: tuple[str, ...], tol: float) -> None:
+                  names: tuple[str, ...], tol: float, apart: tuple[str, ...] = ()) -> None:
     """The page's picture and draw.py's of the same state, at the same size: each colour's
     pixels about as many, and where draw.py has them (centroids within ``tol`` pixels).
 
@@ -515,7 +515,9 @@ def _like_draw_py(plant: np.ndarray, ref: np.ndarray, colours: dict[str, tuple[i
     beside it. A part drawn over another (the cart over a bound line it stands at) hides it
     differently in the two rasterisers by a pixel or so, and two bound lines far apart put
     their centroid in the middle: a line losing 3 % more of its pixels in one picture moved
-    that centroid 5 px (a CI run, 2026-12-21). What both pictures show is compared alike."""
+    that centroid 5 px (a CI run, 2026-12-21; 6.5 px in another), so the colours ``apart``
+    (the cart-pole's bounds) have each line placed on its own (``_sides``). What both pictures
+    show is compared alike."""
     others = {n: c for n, c in colours.items() if n not in ("BG", "CURVE")}
     for name in names:
         hidden = np.zeros(plant.shape[:2], dtype=bool)
@@ -527,8 +529,24 @@ def _like_draw_py(plant: np.ndarray, ref: np.ndarray, colours: dict[str, tuple[i
         want = _mask(ref, colours[name]) & ~hidden
         assert got.sum() > 0, f"no {name} pixels in the plant canvas"
         assert 0.5 < got.sum() / want.sum() < 2.0, f"{name}: {got.sum()} px, draw.py {want.sum()}"
-        off = np.abs(_centroid(got) - _centroid(want))
-        assert (off <= tol).all(), f"{name} drawn {off} px away from draw.py's"
+        for side, (g, r) in _sides(name in apart, got, want).items():
+            assert g.any() == r.any(), f"{name}{side}: {g.sum()} px, draw.py {r.sum()}"
+            if not r.any():  # a line hidden whole in both
+                continue
+            off = np.abs(_centroid(g) - _centroid(r))
+            assert (off <= tol).all(), f"{name}{side} drawn {off} px away from draw.py's"
+
+
+def _sides(apart: bool, got: np.ndarray, want: np.ndarray) -> dict[str, tuple[np.ndarray, ...]]:
+    """The parts of a colour to place one by one: with ``apart``, two lines each on its own
+    (split midway between draw.py's), since their common centroid moves with how many pixels
+    each keeps; else the colour whole."""
+    if not apart:
+        return {"": (got, want)}
+    cols = np.arange(got.shape[1])
+    mid = _centroid(want)[0]
+    left, right = cols < mid, cols >= mid
+    return {" (left)": (got & left, want & left), " (right)": (got & right, want & right)}
 
 
 def _check_cartpole(shot: _Shot, z_max: float, l: float) -> None:  # noqa: E741
@@ -540,7 +558,8 @@ def _check_cartpole(shot: _Shot, z_max: float, l: float) -> None:  # noqa: E741
     # Within about the pole's width: z moves the cart and the pole, omega turns the pole
     # about the pivot; a mirrored angle or a cart a few centimetres off is well outside.
     tol = max(3, int(0.05 * w / (2 * z_max + 1)))
-    _like_draw_py(shot.plant, ref, shot.colours, ("CART", "POLE", "BOUND"), tol)
+    _like_draw_py(shot.plant, ref, shot.colours, ("CART", "POLE", "BOUND"), tol,
+                  apart=("BOUND",))
 
 
 def _curve_extent(shot: _Shot) -> tuple[int, int]:
