@@ -533,7 +533,7 @@ class SuperviseConfig(_Strict):
 
 # 2: one model per algorithm and per plant (the tagged unions above); 3: algorithm.backend;
 # 4: minibatch's default 1; 5: the recorder supervised too
-CONFIG_VERSION = 7
+CONFIG_VERSION = 6
 OLD_SUPERVISED = ["explorer", "learner"]  # supervise.processes's default before version 5
 
 
@@ -566,12 +566,13 @@ class RunConfig(_Strict):
         "against 5.1-8.0 ms, no deadline missed): nice where that tail matters more"
     )
     control_cpu: int | Literal["auto"] | None = Field(
-        "auto", description="realtime: pin the plant and the explorer, their Zenoh threads "
-        "too, to this CPU ('auto': the lowest this run may use; None: not pinned), so that each "
-        "hop of the control path wakes a process on the CPU already running: a woken "
-        "SCHED_FIFO task goes to the CPU it last ran on, on a VM often another vCPU the host "
-        "must first wake. docs/benchmarks.md, 'Where a woken control process waits' (2-core VM, "
-        "FIFO, learner busy, 0.1 s): state -> action p99 10.9 ms unpinned, 3.9 ms on CPU 0"
+        None, description="realtime: pin the plant and the explorer, their Zenoh threads too, "
+        "to this CPU ('auto': the lowest this run may use; None: not pinned), so that each hop "
+        "of the control path wakes a process on the CPU already running: a woken SCHED_FIFO "
+        "task goes to the CPU it last ran on, on a VM often another vCPU the host must first "
+        "wake. docs/benchmarks.md, 'Where a woken control process waits' (2-core VM, FIFO, "
+        "learner busy, 0.1 s): state -> action p99 10.9 ms unpinned, 3.9 ms on CPU 0. Opt-in: "
+        "two runs pinned to one CPU contend for it"
     )
     deadline_spin_ms: float = Field(
         0.0, ge=0, description="realtime: the plant sleeps to this long before a state's "
@@ -629,9 +630,7 @@ class RunConfig(_Strict):
         supervisor could not restart the recorder, and its default list is read as today's;
         before version 6 ``control_sched`` defaulted to nice, which a lockstep run never reads
         (the plant and the explorer raise their priority only in realtime), so a lockstep
-        recording's is read as today's default too; before version 7 the control processes
-        were not pinned (``control_cpu``), which a lockstep recording reads as today's default
-        for the same reason."""
+        recording's is read as today's default too."""
         data = dict(data)
         if data.get("config_version", 1) < 2:
             plant = dict(data.get("plant", {}))
@@ -655,8 +654,6 @@ class RunConfig(_Strict):
         if (data.get("config_version", 1) < 6 and data.get("clock") == "lockstep"
                 and data.get("control_sched") == "nice"):
             data["control_sched"] = cls.model_fields["control_sched"].default
-        if data.get("config_version", 1) < 7 and data.get("clock") == "realtime":
-            data.setdefault("control_cpu", None)  # ran unpinned; a lockstep run never pins
         data["config_version"] = CONFIG_VERSION
         return cls.model_validate(data)
 

@@ -129,25 +129,14 @@ def test_a_recording_before_version_5_supervised_what_it_could_and_reads_as_toda
     assert RunConfig.from_recorded(old).supervise.processes == ["explorer", "learner"]
 
 
-def test_a_realtime_recording_before_version_7_ran_unpinned():
-    """``control_cpu`` came in config_version 7, 'auto' by default: an older realtime
-    recording's control processes were not pinned, and say so; a lockstep run never pins, so
-    an older lockstep recording reads as today's config."""
-    from irl.core.config import RunConfig
-
-    today = build_config("cartpole-irawc")
-    assert today.control_cpu == "auto"
-    old = today.model_dump(mode="json")
-    old["config_version"] = 6
-    del old["control_cpu"]
-    assert RunConfig.from_recorded(old) == today
-    old["clock"] = "realtime"
-    assert RunConfig.from_recorded(old).control_cpu is None
-    old["config_version"] = 7
-    assert RunConfig.from_recorded(old).control_cpu == "auto"
-    for unpinned in ("none", "off"):  # --set speaks TOML, which has no null
+def test_control_cpu_is_unpinned_by_default_and_none_or_off_unpins():
+    """``control_cpu`` is opt-in (two runs pinned to one CPU contend); ``--set`` speaks TOML,
+    which has no null, so 'none' and 'off' read as not pinned."""
+    assert build_config("cartpole-irawc").control_cpu is None
+    for unpinned in ("none", "off"):
         assert build_config("cartpole-irawc", {"control_cpu": unpinned}).control_cpu is None
     assert build_config("cartpole-irawc", {"control_cpu": 1}).control_cpu == 1
+    assert build_config("cartpole-irawc", {"control_cpu": "auto"}).control_cpu == "auto"
 
 
 def test_a_lockstep_recording_before_version_6_reads_control_sched_as_today():
