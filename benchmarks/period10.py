@@ -31,7 +31,7 @@ from tests.conftest import free_port_block
 
 
 def run(seconds: float, sched: str, spin: float,
-        pin: int | str | None = "auto") -> dict[str, float]:
+        pin: int | str | None = None) -> dict[str, float]:
     """One run at 10 ms; prints its figures and returns the calm misses and calm states."""
     cfg = build_config("cartpole-irawc", {
         "run_id": "bench-10ms", "recordings_dir": tempfile.mkdtemp(), "clock": "realtime",
@@ -91,10 +91,10 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=1, help="runs (alternating nice, fifo)")
     ap.add_argument("--spin", type=float, default=0.0, metavar="MS",
                     help="the plant spins the last MS before a deadline (deadline_spin_ms)")
-    ap.add_argument("--pin", nargs="+", default=["auto"], metavar="CPU",
+    ap.add_argument("--pin", nargs="+", default=["none"], metavar="CPU",
                     help="control_cpu: the CPU the plant and the explorer are pinned to; "
-                    "'none': not pinned; 'auto' (the default): the lowest; several: each in "
-                    "turn")
+                    "'none' (the default, the config's): not pinned; 'auto': the lowest; "
+                    "several: each in turn")
     a = ap.parse_args()
     pins = [None if c == "none" else c if c == "auto" else int(c) for c in a.pin]
     out: dict[str, list[dict[str, float]]] = {}

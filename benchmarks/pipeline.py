@@ -79,7 +79,7 @@ def _realtime_run(seconds: float, hogs: int = 0, qos: bool = True, sched: str = 
                   spin_ms: float = 0.0, live: LiveConfig | None = None,
                   watched: bool = True, warm_ms: float = 0.0, prewarm_ms: float = 0.0,
                   resume: str | None = None, link: str = "tcp", learner: str = "busy",
-                  pin: int | str | None = "auto") -> dict:
+                  pin: int | str | None = None) -> dict:
     tmp = tempfile.mkdtemp()
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
     cfg = build_config("cartpole-irawc", {
@@ -148,7 +148,7 @@ def realtime(seconds: float, hogs: int = 0, qos: bool = True, sched: str = "nice
              spin_ms: float = 0.0, warms: tuple[float, ...] = (0.0,), reps: int = 1,
              prewarms: tuple[float, ...] = (0.0,), resumes: tuple[str | None, ...] = (None,),
              links: tuple[str, ...] = ("tcp",), learner: str = "busy",
-             pins: tuple[int | str | None, ...] = ("auto",)) -> None:
+             pins: tuple[int | str | None, ...] = (None,)) -> None:
     """One realtime run per setting (each warm wait with each prewarm, each fresh or resumed
     from a recording: its learner starts with that database, each over each mesh link, the
     control processes pinned to each CPU or not),
@@ -377,10 +377,10 @@ def main() -> None:
                     help="lockstep, realtime: the mesh's transport (benchmarks.bus --link); "
                     "several: a run of each in turn, --reps rounds")
     ap.add_argument("--seconds", type=float, default=60.0)
-    ap.add_argument("--pin", nargs="+", default=["auto"], metavar="CPU",
+    ap.add_argument("--pin", nargs="+", default=["none"], metavar="CPU",
                     help="realtime: control_cpu, the CPU the plant and the explorer are pinned "
-                    "to; 'none': not pinned; 'auto' (the default): the lowest; several: a run "
-                    "of each in turn")
+                    "to; 'none' (the default, the config's): not pinned; 'auto': the lowest; "
+                    "several: a run of each in turn")
     ap.add_argument("--hogs", type=int, default=0, help="CPU-burning processes beside the run")
     ap.add_argument("--learner", choices=["busy", "profile"], default="busy",
                     help="realtime: the learner kept busy (default) or at the profile's "

@@ -11,11 +11,11 @@ from irl.tools.hoststeal import StallSampler, StealSampler
 # At 0.1 s an action has 98 ms (``action_guard_ms`` 2) and comes in 1-5 ms when the CPUs are
 # ours: a miss needs some 95 ms of delay, which nothing of ours takes (the plant and the
 # explorer run under SCHED_FIFO above the busy learner). The host can: it withholds a vCPU for
-# tens of milliseconds at a time, and the control processes, pinned to one CPU (control_cpu),
-# wait whenever it withholds that one; unpinned, a woken SCHED_FIFO task waits for the vCPU it
-# last ran on just the same (the kernel pulls a real-time task to another CPU only when that
-# one has two). So a miss is the host's only when the canaries saw it
-# withhold, summed over the CPUs, most of that slack, HOST_STALL_S, from 20 ms before the state
+# tens of milliseconds at a time, and a woken SCHED_FIFO task waits for the vCPU it last ran on
+# (the kernel pulls a real-time task to another CPU only when that one has two), as control
+# processes pinned to one CPU (``control_cpu``) wait whenever the host withholds that one. So a
+# miss is the host's only when the canaries saw it withhold, summed over the CPUs, most of that
+# slack, HOST_STALL_S, from 20 ms before the state
 # the action answered to 10 ms after its deadline. A window commonly holds some: a heavy hour
 # withholds 30-45 ms of every 130 (p50) and up to 165 ms, with no miss.
 HOST_STALL_S = 0.08

@@ -19,10 +19,6 @@ def _busy_learner_run(tmp_path, run_id: str, seconds: float, **extra):
         "clock": "realtime", "stop.duration_s": seconds, "stop.trials": CLEAR,
         "stop.average": CLEAR, "algorithm.n1": 1000.0, "algorithm.n_inf": 1_000_000, **extra,
     })
-    return _states_and_stats(cfg)
-
-
-def _states_and_stats(cfg):
     res = launch(cfg, quiet=True)
     assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     states, stats = [], []
