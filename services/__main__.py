@@ -13,19 +13,28 @@ import os
 from irl.messages import SERVICES
 from irl.services.process import load_run_config, run_service
 
-ap = argparse.ArgumentParser(prog="python -m irl.services", description=__doc__)
-ap.add_argument("name", choices=SERVICES)
-ap.add_argument("--config", required=True, help="the run's config JSON, as the launcher writes it")
-a = ap.parse_args()
-cfg = load_run_config(a.config)
-if profile_dir := os.environ.get("IRL_PROFILE"):
-    import cProfile
 
-    os.makedirs(profile_dir, exist_ok=True)
-    with cProfile.Profile() as prof:
-        try:
-            run_service(a.name, cfg)
-        finally:
-            prof.dump_stats(os.path.join(profile_dir, f"{a.name}.prof"))
-else:
-    run_service(a.name, cfg)
+def main(name: str, config_path: str) -> None:
+    """Run service ``name`` of the run whose config JSON is at ``config_path`` (also what the
+    launcher's starter runs in a forked child: services/starter.py)."""
+    cfg = load_run_config(config_path)
+    if profile_dir := os.environ.get("IRL_PROFILE"):
+        import cProfile
+
+        os.makedirs(profile_dir, exist_ok=True)
+        with cProfile.Profile() as prof:
+            try:
+                run_service(name, cfg)
+            finally:
+                prof.dump_stats(os.path.join(profile_dir, f"{name}.prof"))
+    else:
+        run_service(name, cfg)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(prog="python -m irl.services", description=__doc__)
+    ap.add_argument("name", choices=SERVICES)
+    ap.add_argument("--config", required=True,
+                    help="the run's config JSON, as the launcher writes it")
+    a = ap.parse_args()
+    main(a.name, a.config)

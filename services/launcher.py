@@ -52,9 +52,11 @@ from irl.messages import (
     TrialEvent,
     alive_key,
 )
+from irl.services import starter
 from irl.services.bus import Bus, Liveness, check_zenoh_configs, zenoh_config_source
 from irl.services.process import RESTARTS_ENV, STACKS_SIGNAL, control_cpu
 from irl.services.recorder import recording_path
+from irl.services.starter import ServiceProcess
 
 ORDER = SERVICES  # start order: recorder first, so that nothing goes unrecorded
 # An external plant told the run's stop condition leaves right after its last trial's end
@@ -72,17 +74,16 @@ class LaunchResult:
     process_events: list[ProcessEvent]
 
 
-def _spawn(name: str, config_path: Path, log, restarts: int = 0) -> subprocess.Popen:
-    """A service of the run; ``restarts``: the how-manieth restart of it this is (0: its first
-    start), told to it through ``RESTARTS_ENV``."""
-    return subprocess.Popen(
-        [sys.executable, "-m", "irl.services", name, "--config", str(config_path)],
-        stdout=log, stderr=log, stdin=subprocess.DEVNULL, start_new_session=True,
-        env=os.environ | {RESTARTS_ENV: str(restarts)},
-    )
+def _spawn(name: str, config_path: Path, log_path: Path,
+           restarts: int = 0) -> ServiceProcess | subprocess.Popen:
+    """A service of the run, forked by the starter (``services/starter.py``), writing to the
+    run's log; ``restarts``: the how-manieth restart of it this is (0: its first start), told to
+    it through ``RESTARTS_ENV``."""
+    return starter.start(name, config_path, log_path, os.environ | {RESTARTS_ENV: str(restarts)})
 
 
-def _stop(proc: subprocess.Popen, timeout: float, log=None, name: str = "") -> int | None:
+def _stop(proc: ServiceProcess | subprocess.Popen, timeout: float, log=None,
+          name: str = "") -> int | None:
     """SIGTERM, then after ``timeout`` s SIGKILL; before the kill the process is asked for its
     threads' stacks (``STACKS_SIGNAL``: they go to the run's log) and the kill is noted there."""
     if proc.poll() is None:
@@ -186,7 +187,7 @@ class Supervisor:
         if not self.quiet and kind != "started":
             print(line, flush=True)
 
-    def check(self, procs: dict[str, subprocess.Popen]) -> None:
+    def check(self, procs: dict[str, ServiceProcess | subprocess.Popen]) -> None:
         """Called every loop: restart the dead, report the restarted once alive again."""
         self.live.poll()
         for name in (procs.keys() | self.external) - self.started:
@@ -312,7 +313,7 @@ def launch(cfg: RunConfig, *, quiet: bool = False, external_plant: bool = False,
     config_path = rec_dir / f"{cfg.run_id}.config.json"
     config_path.write_text(cfg.model_dump_json(indent=2))
     log_path = rec_dir / f"{cfg.run_id}.log"
-    procs: dict[str, subprocess.Popen] = {}
+    procs: dict[str, ServiceProcess | subprocess.Popen] = {}
     progress = Progress(cfg, quiet=quiet)
     interrupted = False
     for sig in (signal.SIGTERM, signal.SIGHUP):  # stop the run as Ctrl-C does
@@ -341,14 +342,15 @@ def launch(cfg: RunConfig, *, quiet: bool = False, external_plant: bool = False,
                     print(line, flush=True)
 
             sup = Supervisor(cfg, bus, progress,
-                             lambda n, restarts=0: _spawn(n, config_path, log, restarts), log,
+                             lambda n, restarts=0: _spawn(n, config_path, log_path, restarts),
+                             log,
                              quiet)
-            procs["recorder"] = _spawn("recorder", config_path, log)
+            procs["recorder"] = _spawn("recorder", config_path, log_path)
             if not bus.wait_alive(["recorder"], timeout=30):
                 raise RuntimeError(f"recorder did not start; see {log_path}")
             for name in ORDER[1:]:
                 if not (external_plant and name == "plant"):
-                    procs[name] = _spawn(name, config_path, log)
+                    procs[name] = _spawn(name, config_path, log_path)
             if external_plant:
                 sup.external.add("plant")  # its first token is a started event, as ours
                 plant = ExternalPlant(cfg, sup.live, plant_timeout, note)

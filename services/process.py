@@ -188,11 +188,14 @@ def service_pids(tag: str) -> dict[str, list[int]]:
         if not p.name.isdigit():
             continue
         try:
-            args = (p / "cmdline").read_bytes().decode(errors="replace").split("\0")
+            line = (p / "cmdline").read_bytes().decode(errors="replace")
         except OSError:
             continue
+        # A fresh interpreter's arguments are NUL-separated; a forked service's title
+        # (services/starter.py) is the same command line as one string.
+        args = line.replace("\0", " ").split()
         name = next((a for a in args if a in SERVICES), None)
-        if name is not None and "irl.services" in args and any(tag in a for a in args):
+        if name is not None and "irl.services" in args and tag in line:
             out.setdefault(name, []).append(int(p.name))
     return out
 

@@ -20,6 +20,7 @@ from irl.messages import TOPICS, PlantState
 from irl.services import recordings
 from irl.services.bus import Bus
 from irl.services.launcher import _spawn, _stop, launch
+from irl.services.process import service_pids
 from irl.services.recordings import iter_messages
 from irl.services.restore import resume_algorithm
 from irl.services.store import TRANSITIONS, read_transitions, reset, store_dir
@@ -59,25 +60,25 @@ def test_learner_killed_mid_run_loses_nothing_and_stays_exact(tmp_path):
     bus = Bus(cfg, "launcher")
     procs = {}
     store = store_dir(cfg) / TRANSITIONS
-    with open(tmp_path / "lkill.log", "ab") as log:
-        try:
-            procs["recorder"] = _spawn("recorder", conf, log)
-            assert bus.wait_alive(["recorder"], timeout=30)
-            for name in ("learner", "explorer", "plant"):
-                procs[name] = _spawn(name, conf, log)
-            _wait(lambda: _lines(store) >= 120, 60, "120 transitions")
-            os.kill(procs["learner"].pid, signal.SIGKILL)
-            procs["learner"].wait(5)
-            killed_at = _lines(store)
-            time.sleep(0.5)
-            t_restart = time.time()
-            procs["learner"] = _spawn("learner", conf, log)  # what a supervisor does
-            assert procs["plant"].wait(120) == 0
-            time.sleep(1.0)
-        finally:
-            codes = {n: _stop(procs[n], 15) for n in ("plant", "explorer", "learner", "recorder")
-                     if n in procs}
-            bus.close()
+    log_path = tmp_path / "lkill.log"
+    try:
+        procs["recorder"] = _spawn("recorder", conf, log_path)
+        assert bus.wait_alive(["recorder"], timeout=30)
+        for name in ("learner", "explorer", "plant"):
+            procs[name] = _spawn(name, conf, log_path)
+        _wait(lambda: _lines(store) >= 120, 60, "120 transitions")
+        os.kill(procs["learner"].pid, signal.SIGKILL)
+        procs["learner"].wait(5)
+        killed_at = _lines(store)
+        time.sleep(0.5)
+        t_restart = time.time()
+        procs["learner"] = _spawn("learner", conf, log_path)  # what a supervisor does
+        assert procs["plant"].wait(120) == 0
+        time.sleep(1.0)
+    finally:
+        codes = {n: _stop(procs[n], 15) for n in ("plant", "explorer", "learner", "recorder")
+                 if n in procs}
+        bus.close()
     assert codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
     rec = tmp_path / "lkill.mcap"
     recorded = _msgs(rec, "explorer/transition")
@@ -116,15 +117,7 @@ def killed_recorder(tmp_path_factory):
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         _wait(lambda: (tmp / "rkill.mcap").exists(), 60, "the recording")
-        pid = None
-        for p in Path("/proc").iterdir():
-            if p.name.isdigit():
-                try:
-                    cmdline = (p / "cmdline").read_bytes().split(b"\0")
-                except OSError:
-                    continue
-                if b"recorder" in cmdline and str(tmp).encode() in b"".join(cmdline):
-                    pid = int(p.name)
+        pid = next(iter(service_pids(str(tmp)).get("recorder", [])), None)
         assert pid is not None
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and len(list(_states(tmp / "rkill.mcap"))) < 60:

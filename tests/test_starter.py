@@ -1,0 +1,83 @@
+"""services/starter.py: the run's services forked from a warm starter are what fresh
+``python -m irl.services NAME`` interpreters are (the reference, ``IRL_FRESH_INTERPRETERS``),
+bit for bit in a lockstep run, and look and stop as they did from outside."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from irl.services import starter
+from irl.services.bus import Bus
+from irl.services.launcher import launch
+from irl.services.process import service_pids
+from irl.services.recordings import iter_messages
+from tests.conftest import launch_config
+from tests.test_pipeline import as_tuples, transitions
+
+
+def _run(tmp_path, run_id: str):
+    cfg = launch_config(tmp_path, run_id, **{"stop.trials": 4, "seed": 11})
+    res = launch(cfg, quiet=True)
+    assert res.exit_codes == {"plant": 0, "explorer": 0, "learner": 0, "recorder": 0}
+    weights = [m for _t, m in iter_messages(res.recording, {"learner/weights"})]
+    return as_tuples(transitions(res.recording)), weights[-1].weights
+
+
+def test_a_forked_run_equals_a_run_of_fresh_interpreters(tmp_path, monkeypatch):
+    forked = _run(tmp_path, "forked")
+    monkeypatch.setenv(starter.FRESH_ENV, "1")
+    fresh = _run(tmp_path, "fresh")
+    assert len(forked[0]) > 0
+    assert forked == fresh
+
+
+def test_a_forked_service_shows_its_command_line_and_gets_the_launchers_environment(
+        tmp_path, monkeypatch):
+    """Seen from outside: its command line as the title (``service_pids`` finds it), its own
+    session, the launcher's working folder; inside: the environment given at its start, not
+    the starter's (``IRL_PROFILE`` there leaves its profile); SIGTERM stops it with exit 0."""
+    cfg = launch_config(tmp_path, "title")
+    conf = tmp_path / "title.config.json"
+    conf.write_text(cfg.model_dump_json())
+    monkeypatch.chdir(tmp_path)
+    bus = Bus(cfg, "launcher")
+    try:
+        proc = starter.start("recorder", conf, tmp_path / "title.log",
+                             os.environ | {"IRL_PROFILE": str(tmp_path / "prof")})
+        assert isinstance(proc, starter.ServiceProcess)
+        assert bus.wait_alive(["recorder"], timeout=30), (tmp_path / "title.log").read_text()
+        assert service_pids(str(conf)) == {"recorder": [proc.pid]}
+        cmdline = (f"/proc/{proc.pid}/cmdline")
+        with open(cmdline, "rb") as f:
+            assert f" -m irl.services recorder --config {conf}".encode() in f.read()
+        assert os.getsid(proc.pid) == proc.pid
+        assert os.readlink(f"/proc/{proc.pid}/cwd") == str(tmp_path)
+        assert proc.poll() is None
+        with pytest.raises(subprocess.TimeoutExpired):
+            proc.wait(0.05)
+        proc.terminate()
+        assert proc.wait(30) == 0 and proc.returncode == 0
+    finally:
+        bus.close()
+    assert (tmp_path / "prof" / "recorder.prof").stat().st_size > 0
+    assert "recording to" in (tmp_path / "title.log").read_text()
+
+
+def test_a_forked_service_killed_or_failing_has_popens_exit_status(tmp_path):
+    killed = starter.start("plant", tmp_path / "absent.config.json", tmp_path / "a.log",
+                           dict(os.environ))
+    bad = killed.wait(60)  # no such config: the one-line error in the log, exit 1
+    assert bad == 1 and "--config: cannot read" in (tmp_path / "a.log").read_text()
+    cfg = launch_config(tmp_path, "kill")
+    conf = tmp_path / "kill.config.json"
+    conf.write_text(cfg.model_dump_json())
+    proc = starter.start("recorder", conf, tmp_path / "kill.log", dict(os.environ))
+    time.sleep(0.5)
+    proc.kill()
+    assert proc.wait(30) == -signal.SIGKILL
+    proc.kill()  # a second kill of an ended process is nothing, as Popen's
