@@ -81,8 +81,8 @@ def beside_the_others(alone: bool):
     killed worker leaves none behind. Without xdist it costs nothing.
 
     A fixture wider than a test that runs the wall clock itself (tests/test_netns.py's run)
-    takes it shared around that run: the autouse lock comes after such fixtures, and without
-    this a realtime test on the other worker ran beside it (both missed deadlines)."""
+    takes it around that run: the autouse lock comes after such fixtures, and without this a
+    realtime test on the other worker ran beside it (both missed deadlines)."""
     if "PYTEST_XDIST_WORKER" not in os.environ:
         yield
         return

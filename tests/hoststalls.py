@@ -64,7 +64,8 @@ def host_or_ours(states, watched: HostWatch, figures, skip: bool = True) -> np.n
             f"host's stalls (by {by}: {host.sum()} of {len(t)} states had {1e3 * HOST_STALL_S:.0f}"
             f" ms or more withheld before them; withheld p50 {1e3 * np.median(withheld):.1f} ms,"
             f" max {1e3 * withheld.max():.1f} ms; at the misses "
-            f"{np.round(1e3 * withheld[missed], 1).tolist()} ms)")
+            f"{np.round(1e3 * withheld[missed], 1).tolist()} ms; at "
+            f"{np.round(t[missed] - t[0], 1).tolist()} s from the first state)")
     figures(line)
     if skip and host.mean() > 0.5:
         pytest.skip(f"the host withheld the CPUs around {host.mean():.0%} of the states, ours "

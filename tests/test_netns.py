@@ -64,9 +64,11 @@ def _inject(net: netns.TwoHosts, relay: netns.Relay, f: Fault, on: bool) -> None
 @pytest.fixture(scope="module")
 def split_run(tmp_path_factory):
     """One realtime cart-pole IRAWC run split over the two namespaces, faults on schedule;
-    no realtime test runs beside it (conftest ``beside_the_others``: held shared, as any
-    test's, since its own tests, which come after, take it exclusive)."""
-    with beside_the_others(alone=False):
+    no other test runs beside it (conftest ``beside_the_others``, exclusive, as a realtime
+    test's own: held shared, it ran beside the other worker's tests and once missed a deadline
+    with no stall of the host's around it, in a CI run at d472bf4). Released before its tests,
+    which take it again."""
+    with beside_the_others(alone=True):
         return _split_run(tmp_path_factory)
 
 
