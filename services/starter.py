@@ -16,6 +16,10 @@ the run's log as its stdout and stderr, the launcher's working folder and enviro
 time of the start (not the starter's, which are those of its own start), and that command line
 as its title (``setproctitle``: ``ps`` and ``process.service_pids`` see it as before).
 
+The starter keeps the code as it was when it started: a long-lived process that launches run
+after run (a notebook, say) and whose checkout changes meanwhile starts the old code until it
+restarts.
+
 ``ServiceProcess`` is the part of ``subprocess.Popen`` the launcher and the supervisor use.
 ``IRL_FRESH_INTERPRETERS=1`` in the environment starts each service as a fresh interpreter
 again (``subprocess``), the reference this fast path is tested against (tests/test_starter.py).
