@@ -16,6 +16,9 @@ the run's log as its stdout and stderr, the launcher's working folder and enviro
 time of the start (not the starter's, which are those of its own start), and that command line
 as its title (``setproctitle``: ``ps`` and ``process.service_pids`` see it as before).
 
+A service stops when its parent goes (``process.StopFlag``), here the starter, which leaves
+when its launcher does: a launcher killed outright still leaves no service behind.
+
 The starter keeps the code as it was when it started: a long-lived process that launches run
 after run (a notebook, say) and whose checkout changes meanwhile starts the old code until it
 restarts.
@@ -27,12 +30,15 @@ again (``subprocess``), the reference this fast path is tested against (tests/te
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
+import select
 import signal
 import subprocess
 import sys
 import threading
+import time
 from multiprocessing import forkserver, popen_forkserver, spawn
 from pathlib import Path
 
@@ -88,35 +94,65 @@ def command_line(name: str, config_path: Path | str) -> list[str]:
 
 class ServiceProcess:
     """A service process forked by the starter, with ``subprocess.Popen``'s ``pid``,
-    ``returncode``, ``poll``, ``wait``, ``send_signal``, ``terminate`` and ``kill``."""
+    ``returncode``, ``poll``, ``wait``, ``send_signal``, ``terminate`` and ``kill``.
+
+    The service is the starter's child, not ours: its exit status comes from the starter. Its
+    liveness comes from a pidfd of our own, so that a starter killed on its own (which reports
+    every child as ended, status 255) does not make a running service look dead, which the
+    supervisor would start a second time; signals go through the pidfd too, never to a reused
+    pid. A service whose starter died reports 255 once it has ended: its status is lost."""
 
     def __init__(self, process: mp.Process) -> None:
         self._process = process
         self.pid: int = process.pid  # type: ignore[assignment]  # set: started
+        try:
+            self._pidfd: int | None = os.pidfd_open(self.pid)
+        except ProcessLookupError:  # ended and reaped already
+            self._pidfd = None
+        self._code: int | None = None
+
+    def _ended(self, timeout: float | None = 0.0) -> bool:
+        """Whether the process has ended, waiting up to ``timeout`` s (None: for ever)."""
+        if self._pidfd is None:
+            return True
+        if not select.select([self._pidfd], [], [], timeout)[0]:
+            return False
+        os.close(self._pidfd)
+        self._pidfd = None
+        return True
 
     @property
     def returncode(self) -> int | None:
         """The exit status once it has ended (``-N``: killed by signal N), else None."""
-        return self._process.exitcode
+        return self.poll()
 
     def poll(self) -> int | None:
-        return self._process.exitcode
+        if self._code is None and self._process.exitcode is not None and self._ended():
+            self._code = self._process.exitcode
+        return self._code
 
     def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
         self._process.join(timeout)
-        if self._process.exitcode is None:
+        left = None if deadline is None else max(0.0, deadline - time.monotonic())
+        if self._process.exitcode is None or not self._ended(left):
             raise subprocess.TimeoutExpired(command_line("?", "?"), timeout or 0.0)
-        return self._process.exitcode
+        return self.poll()  # type: ignore[return-value]  # ended
 
     def send_signal(self, sig: int) -> None:
-        if self._process.exitcode is None:
-            os.kill(self.pid, sig)
+        if self._pidfd is not None:
+            with contextlib.suppress(ProcessLookupError):
+                signal.pidfd_send_signal(self._pidfd, sig)
 
     def terminate(self) -> None:
         self.send_signal(signal.SIGTERM)
 
     def kill(self) -> None:
         self.send_signal(signal.SIGKILL)
+
+    def __del__(self) -> None:
+        if getattr(self, "_pidfd", None) is not None:
+            os.close(self._pidfd)
 
 
 def start(name: str, config_path: Path, log_path: Path,
@@ -137,6 +173,13 @@ def _child(name: str, config_path: str, log_path: str, env: dict[str, str], cwd:
     """In the forked child: become what ``python -m irl.services NAME --config FILE`` is, and run
     it (``services/__main__.main``)."""
     os.setsid()
+    # multiprocessing hands every child the launcher's end of the pipe by which the starter
+    # sees its launcher go: held here, a launcher killed outright would leave the starter, and
+    # so the services (which stop when their parent goes), running for ever.
+    fs = forkserver._forkserver
+    if fs._forkserver_alive_fd is not None:
+        os.close(fs._forkserver_alive_fd)
+    fs._forkserver_alive_fd = fs._forkserver_address = fs._forkserver_pid = None
     fd = os.open(log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     null = os.open(os.devnull, os.O_RDONLY)
     os.dup2(null, 0)

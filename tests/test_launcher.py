@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from irl.services import recordings
+from irl.services.process import wait_stepping
 from tests.conftest import free_port_block
 
 
@@ -91,3 +92,27 @@ def test_a_process_that_stops_is_not_asked_for_its_stacks(tmp_path):
                                 stderr=log)
         assert _stop(proc, 5, log, "plant") == -signal.SIGTERM
     assert log_path.read_text() == ""
+
+
+def test_a_launcher_killed_outright_leaves_nothing_behind(tmp_path):
+    """``kill -9`` of ``irl launch``: its starter sees it go and leaves, and the services, whose
+    parent that is, stop as on Ctrl-C (process.StopFlag); the recording is finished."""
+    cmd = [sys.executable, "-m", "irl.tools", "launch", "--profile", "cartpole-rawc",
+           "--trials", "100000", "--run-id", "kill9", "--recordings", str(tmp_path),
+           "--base-port", str(free_port_block()), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    try:
+        wait_stepping(tmp_path / "kill9.log", timeout_s=60)
+        assert len(_processes_mentioning(str(tmp_path))) == 5
+        proc.kill()
+        proc.wait(10)
+        deadline = time.monotonic() + 30
+        while _processes_mentioning(str(tmp_path)) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _processes_mentioning(str(tmp_path)) == []
+    finally:
+        proc.kill()
+        for pid in _processes_mentioning(str(tmp_path)):
+            os.kill(pid, signal.SIGKILL)
+    assert (tmp_path / "kill9.mcap").read_bytes().endswith(b"\x89MCAP0\r\n")
+    assert "wrote" in (tmp_path / "kill9.log").read_text()

@@ -81,3 +81,41 @@ def test_a_forked_service_killed_or_failing_has_popens_exit_status(tmp_path):
     proc.kill()
     assert proc.wait(30) == -signal.SIGKILL
     proc.kill()  # a second kill of an ended process is nothing, as Popen's
+
+
+def _ended(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"  # a zombie not yet reaped
+    except FileNotFoundError:
+        return True
+
+
+def test_a_starter_killed_alone_stops_its_services_each_reported_once_ended(tmp_path):
+    """A service stops when its parent goes (process.StopFlag), which for a forked one is the
+    starter: killed alone, as a killed launcher takes it along, it reports every child ended
+    at once (status 255). Each must be reported ended only once it has, so that the supervisor
+    never starts a second recorder beside one still finishing its file; the file is finished;
+    the next start gets a new starter."""
+    from multiprocessing import forkserver
+
+    cfg = launch_config(tmp_path, "orphan")
+    conf = tmp_path / "orphan.config.json"
+    conf.write_text(cfg.model_dump_json())
+    bus = Bus(cfg, "launcher")
+    try:
+        proc = starter.start("recorder", conf, tmp_path / "orphan.log", dict(os.environ))
+        assert bus.wait_alive(["recorder"], timeout=30)
+        os.kill(forkserver._forkserver._forkserver_pid, signal.SIGKILL)
+        deadline = time.monotonic() + 30
+        while proc.poll() is None:
+            assert time.monotonic() < deadline, "the recorder did not stop"
+            time.sleep(0.001)
+        assert _ended(proc.pid)  # not before
+        assert proc.returncode == 255 and proc.wait(0) == 255  # its status went with the starter
+    finally:
+        bus.close()
+    assert "wrote" in (tmp_path / "orphan.log").read_text()
+    assert (tmp_path / "orphan.mcap").read_bytes().endswith(b"\x89MCAP0\r\n")
+    again = starter.start("plant", tmp_path / "absent.json", tmp_path / "b.log", dict(os.environ))
+    assert again.wait(60) == 1
