@@ -286,8 +286,7 @@ def step_floor(n: int, link: str = "tcp") -> None:
                                          **link_overrides(link)})
     cfg_path = tmp / "config.json"
     cfg_path.write_text(cfg.model_dump_json())
-    with open(tmp / "recorder.log", "w") as log:
-        recorder = _spawn("recorder", cfg_path, log)
+    recorder = _spawn("recorder", cfg_path, tmp / "recorder.log")
     echoes = [subprocess.Popen([sys.executable, "-c", STEP_ECHO, cfg.model_dump_json(), r])
               for r in ("explorer", "learner")]
     bus = Bus(cfg, "plant")

@@ -11,10 +11,13 @@ threads beyond numpy's BLAS pool, which is fork-safe; every child opens its own 
 the fork, as the notes on Zenoh and ``fork`` require.
 
 A child is what ``python -m irl.services NAME --config FILE`` would be (``services/__main__``
-runs the same ``main``): its own session (``setsid``, so a Ctrl-C reaches the launcher alone),
-the run's log as its stdout and stderr, the launcher's working folder and environment at the
-time of the start (not the starter's, which are those of its own start), and that command line
-as its title (``setproctitle``: ``ps`` and ``process.service_pids`` see it as before).
+runs the same ``main``): its own session (``setsid``, so a Ctrl-C reaches the launcher alone;
+the starter has one of its own too, ``services/starter_session.py``), the run's log as its
+stdout and stderr, the launcher's working folder and environment at the time of the start
+(not the starter's, which are those of its own start), that command line as its ``sys.argv``
+and as its title (``setproctitle``: ``ps`` and ``process.service_pids`` see it as before). What
+a library reads from the environment once, when it is loaded (OpenBLAS's and numba's settings,
+the hash seed), is the starter's: set those before the launcher starts, not between runs.
 
 A service stops when its parent goes (``process.StopFlag``), here the starter, which leaves
 when its launcher does: a launcher killed outright still leaves no service behind.
@@ -45,9 +48,10 @@ from pathlib import Path
 import setproctitle
 
 # What a service imports, so that the children find it imported. Each service imports its own
-# module only once started (process.run_service); these are their modules.
-PRELOAD = ["irl.services.starter", "irl.services.recorder", "irl.services.learner",
-           "irl.services.explorer", "irl.services.plant"]
+# module only once started (process.run_service); these are their modules. First, the
+# starter's own session.
+PRELOAD = ["irl.services.starter_session", "irl.services.starter", "irl.services.recorder",
+           "irl.services.learner", "irl.services.explorer", "irl.services.plant"]
 FRESH_ENV = "IRL_FRESH_INTERPRETERS"
 
 _preloaded = False
@@ -61,15 +65,15 @@ class _Popen(popen_forkserver.Popen):
     The target is in this module, so the child needs none of it."""
 
     def _launch(self, process_obj) -> None:
-        prepared = spawn.get_preparation_data
-
-        def without_main(name: str) -> dict:
-            data = prepared(name)
-            data.pop("init_main_from_name", None)
-            data.pop("init_main_from_path", None)
-            return data
-
         with _launching:
+            prepared = spawn.get_preparation_data
+
+            def without_main(name: str) -> dict:
+                data = prepared(name)
+                data.pop("init_main_from_name", None)
+                data.pop("init_main_from_path", None)
+                return data
+
             spawn.get_preparation_data = without_main
             try:
                 super()._launch(process_obj)
@@ -115,7 +119,9 @@ class ServiceProcess:
         """Whether the process has ended, waiting up to ``timeout`` s (None: for ever)."""
         if self._pidfd is None:
             return True
-        if not select.select([self._pidfd], [], [], timeout)[0]:
+        waiting = select.poll()  # not select(): a pidfd may be numbered past FD_SETSIZE
+        waiting.register(self._pidfd, select.POLLIN)
+        if not waiting.poll(None if timeout is None else 1e3 * timeout):
             return False
         os.close(self._pidfd)
         self._pidfd = None
@@ -166,6 +172,11 @@ def start(name: str, config_path: Path, log_path: Path,
     p = _Forked(target=_child, name=name,
                 args=(name, str(config_path), str(log_path), env, os.getcwd()))
     p.start()
+    # Not one of the children multiprocessing joins at this interpreter's exit: a service stops
+    # when the starter goes, which is after that exit, so a service left running (a launcher
+    # whose stop was cut short) would hold the exit for ever. Popen's children were not waited
+    # for either.
+    mp.process._children.discard(p)
     return ServiceProcess(p)
 
 
@@ -190,7 +201,9 @@ def _child(name: str, config_path: str, log_path: str, env: dict[str, str], cwd:
     # Python's streams over the new descriptors: multiprocessing has set sys.stdin to devnull,
     # and stdout and stderr still carry what the starter may have buffered for its own.
     sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115 - the process's own
-    sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
+    sys.stderr = open(2, "w", buffering=1, closefd=False,  # noqa: SIM115
+                      errors="backslashreplace")
+    sys.argv = [str(Path(__file__).with_name("__main__.py")), name, "--config", config_path]
     # The title first: setproctitle finds the room for it beside the environment's strings,
     # which must not have been changed yet.
     setproctitle.setproctitle(" ".join(command_line(name, config_path)))

@@ -29,6 +29,7 @@ def _run(tmp_path, run_id: str):
 
 
 def test_a_forked_run_equals_a_run_of_fresh_interpreters(tmp_path, monkeypatch):
+    monkeypatch.delenv(starter.FRESH_ENV, raising=False)
     forked = _run(tmp_path, "forked")
     monkeypatch.setenv(starter.FRESH_ENV, "1")
     fresh = _run(tmp_path, "fresh")
@@ -119,3 +120,35 @@ def test_a_starter_killed_alone_stops_its_services_each_reported_once_ended(tmp_
     assert (tmp_path / "orphan.mcap").read_bytes().endswith(b"\x89MCAP0\r\n")
     again = starter.start("plant", tmp_path / "absent.json", tmp_path / "b.log", dict(os.environ))
     assert again.wait(60) == 1
+
+
+LEFT_RUNNING = """
+import os, sys
+from multiprocessing import forkserver
+from pathlib import Path
+from irl.services import starter
+conf = Path(sys.argv[1])
+proc = starter.start("recorder", conf, conf.with_suffix(".log"), dict(os.environ))
+fs = forkserver._forkserver._forkserver_pid
+print(proc.pid, fs, os.getsid(fs), flush=True)
+"""  # and exits, its recorder still running
+
+
+def test_a_launcher_that_exits_with_a_service_running_is_not_held_and_leaves_nothing(tmp_path):
+    """The launcher's interpreter does not wait for a service at its exit (it would wait for
+    ever: the service stops only once the starter has gone, after that exit); then the
+    service stops. The starter is in a session of its own, out of the launcher's group."""
+    import sys
+
+    cfg = launch_config(tmp_path, "left")
+    conf = tmp_path / "left.config.json"
+    conf.write_text(cfg.model_dump_json())
+    out = subprocess.run([sys.executable, "-c", LEFT_RUNNING, str(conf)], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    pid, fs, fs_session = map(int, out.stdout.split())
+    assert fs_session == fs  # the starter leads its own session
+    deadline = time.monotonic() + 30
+    while not (_ended(pid) and _ended(fs)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _ended(pid) and _ended(fs)
